@@ -1,0 +1,8 @@
+"""wbqp_jax: strict-priority whole-body-control QPs in JAX over MuJoCo MJX.
+
+This module only re-exports the public API; see DESIGN.md for the contracts.
+"""
+
+from wbqp_jax.qp.problem import QP, Solution, Status
+
+__all__ = ["QP", "Solution", "Status"]
