@@ -4,5 +4,8 @@ This module only re-exports the public API; see DESIGN.md for the contracts.
 """
 
 from wbqp_jax.qp.problem import QP, Solution, Status
+from wbqp_jax.robots import BoxCorners, Robot, Support, load_humanoid, load_robot
 
-__all__ = ["QP", "Solution", "Status"]
+__all__ = [
+    "BoxCorners", "Robot", "Support", "load_humanoid", "load_robot",
+    "QP", "Solution", "Status"]
