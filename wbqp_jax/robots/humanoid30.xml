@@ -129,7 +129,7 @@
           <body name="torso" pos="0 0 0">
             <joint name="waist_pitch" axis="0 1 0" range="-0.5 1.0"/>
             <geom name="torso" type="box" pos="0 0 0.22" size="0.1 0.15 0.2" mass="14"/>
-            <site name="torso" pos="0 0 0.22" size="0.01"/>
+            <site name="torso_center" pos="0 0 0.22" size="0.01"/>
 
             <body name="head" pos="0 0 0.45">
               <joint name="neck_yaw" axis="0 0 1" range="-1.2 1.2"/>
