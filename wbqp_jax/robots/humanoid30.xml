@@ -23,18 +23,25 @@
   Contact settings, chosen to approximate the QP's rigid, non-slipping contact (ENVIRONMENT.md,
   "Soft contact vs the rigid-contact model"):
     timestep 0.002, Euler, Newton solver, 4 iterations (8 line-search iterations);
-    elliptic friction cone with impratio 10 (stiff friction: no measurable slip);
+    elliptic friction cone, impratio 1;
     solref = (0.004, 1): time constant 2 * timestep, the stiffest MuJoCo accepts, critically damped;
     solimp = (0.95, 0.99, 0.001, 0.5, 2): high impedance for near-rigid normal contact, but below the
       0.9999 that gives NaN in float32 MJX;
-    friction 1.0 (sliding), the QP's pyramid uses a smaller mu for margin.
+    friction 1.0 (sliding), the QP's pyramid uses a smaller mu (0.7) for margin.
+  Why impratio 1 and not the 10 of ENVIRONMENT.md: measured on this model (C MuJoCo, PD standing),
+  impratio >= 2 makes a foot touching down with a little tangential velocity (or the first step
+  from the keyframe, soles 3e-5 m above the floor) produce friction-driven impulses of several kN
+  on the 1 kg feet and the simulation diverges (impratio 5-10: diverges in 7-400 steps; 2-3:
+  diverges after a 1 cm drop at 0.3 m/s), while impratio 1 survives all of these.  The price is
+  creep: a 27 kg box with these settings under a tangential force of 0.5 mu m g slides
+  0.13 mm/s (impratio 10: 0.013 mm/s), small against a control tick.
   Joint damping 0.1 N m s/rad and armature 0.01 kg m^2 everywhere: small, for numerical sanity.
 -->
 <mujoco model="humanoid30">
   <compiler angle="radian" autolimits="true" inertiafromgeom="auto"/>
 
   <option timestep="0.002" integrator="Euler" solver="Newton" iterations="4" ls_iterations="8"
-          cone="elliptic" impratio="10" gravity="0 0 -9.81"/>
+          cone="elliptic" impratio="1" gravity="0 0 -9.81"/>
 
   <size memory="1M"/>
 
