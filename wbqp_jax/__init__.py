@@ -3,9 +3,9 @@
 This module only re-exports the public API; see DESIGN.md for the contracts.
 """
 
-from wbqp_jax.qp.problem import QP, Solution, Status
+from wbqp_jax.qp import ADMM, QP, Implicit, InteriorPoint, Relaxed, Solution, Status, solve_qp
 from wbqp_jax.robots import BoxCorners, Robot, Support, load_humanoid, load_robot
 
 __all__ = [
     "BoxCorners", "Robot", "Support", "load_humanoid", "load_robot",
-    "QP", "Solution", "Status"]
+    "QP", "Solution", "Status", "solve_qp", "InteriorPoint", "ADMM", "Implicit", "Relaxed"]

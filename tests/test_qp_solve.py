@@ -1,0 +1,242 @@
+"""Interior point (default solver): planted optima, agreement with Clarabel, degenerate cases, status."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from _qp_fixtures import clarabel_solve, kkt_residuals, objective, planted, stack, wbc_level
+from wbqp_jax import QP, Status
+from wbqp_jax.qp import InteriorPoint, solve_qp
+
+TIGHT = InteriorPoint(tol=1e-10)
+solve_tight = jax.jit(lambda qp: solve_qp(qp, TIGHT))
+solve_default = jax.jit(solve_qp)
+
+
+@pytest.mark.parametrize("n,m_eq,m_in", [(1, 0, 1), (6, 2, 3), (20, 5, 8), (110, 60, 30)])
+def test_planted_optimum_and_clarabel(n, m_eq, m_in):
+    rng = np.random.default_rng(n)
+    qp, star = planted(rng, n, m_eq, m_in)
+    sol = solve_tight(qp)
+    assert int(sol.status) == Status.SOLVED
+    x_ref, _, st = clarabel_solve(qp)
+    assert st == "Solved"
+    np.testing.assert_allclose(sol.x, star["x"], atol=1e-8, rtol=0)
+    np.testing.assert_allclose(sol.x, x_ref, atol=1e-8, rtol=0)
+    np.testing.assert_allclose(sol.z_box, star["z_box"], atol=1e-7)
+    np.testing.assert_allclose(sol.z, star["z"], atol=1e-7)
+    if m_eq:
+        np.testing.assert_allclose(sol.y, star["y"], atol=1e-7)
+    prim, dual = kkt_residuals(qp, sol)
+    assert prim <= 1e-9 and dual <= 1e-9
+    # the reported residuals are the true ones
+    assert float(sol.primal_residual) <= 1e-10 and float(sol.dual_residual) <= 1e-10 and float(sol.gap) <= 1e-10
+
+
+@pytest.mark.parametrize("form", ["full", "reduced"])
+def test_wbc_shapes_against_clarabel(form):
+    rng = np.random.default_rng(7)
+    for _ in range(2):
+        qp = wbc_level(rng, form)
+        assert qp.q.shape == ((110,) if form == "full" else (68,))
+        sol = solve_tight(qp)
+        assert int(sol.status) == Status.SOLVED
+        x_ref, obj_ref, st = clarabel_solve(qp)
+        assert st == "Solved"
+        f = objective(qp, sol.x)
+        assert abs(f - obj_ref) <= 1e-8 * max(1.0, abs(obj_ref))
+        # x is determined up to the conditioning of the regularized level (reg = 1e-4, |x| ~ 1e2)
+        np.testing.assert_allclose(sol.x, x_ref, atol=1e-6 * max(1.0, np.abs(x_ref).max()))
+        prim, dual = kkt_residuals(qp, sol)
+        assert prim <= 1e-9 and dual <= 1e-9
+
+
+def test_default_tolerance_float64_is_1e_8():
+    qp, _ = planted(np.random.default_rng(3), 20, 5, 8)
+    sol = solve_default(qp)
+    assert int(sol.status) == Status.SOLVED
+    for r in (sol.primal_residual, sol.dual_residual, sol.gap):
+        assert float(r) <= 1e-8
+
+
+def _check_against_clarabel(qp, atol=1e-7):
+    sol = solve_tight(qp)
+    assert int(sol.status) == Status.SOLVED, Status(int(sol.status)).message
+    x_ref, obj_ref, st = clarabel_solve(qp)
+    assert st == "Solved"
+    assert abs(objective(qp, sol.x) - obj_ref) <= atol * max(1.0, abs(obj_ref))
+    prim, dual = kkt_residuals(qp, sol)
+    assert prim <= 1e-8 and dual <= 1e-8
+    assert np.all(np.isfinite(np.asarray(sol.x)))
+    return sol, x_ref
+
+
+def test_redundant_equalities():
+    qp, star = planted(np.random.default_rng(11), 12, 4, 5, redundant_eq=3)
+    sol, _ = _check_against_clarabel(qp)
+    np.testing.assert_allclose(sol.x, star["x"], atol=1e-7)
+
+
+def test_singular_psd_P():
+    # rank-3 P on 10 variables: the optimum is pinned by the active constraints and bounds only
+    qp, _ = planted(np.random.default_rng(12), 10, 3, 6, rank_P=3, n_active_box=6)
+    _check_against_clarabel(qp)
+
+
+def test_linear_program():
+    rng = np.random.default_rng(13)
+    n = 5
+    qp = QP(q=rng.standard_normal(n), A=np.ones((1, n)), b=np.array([1.0]), lb=np.zeros(n), ub=np.ones(n))
+    sol, x_ref = _check_against_clarabel(qp)
+    np.testing.assert_allclose(sol.x, x_ref, atol=1e-7)
+
+
+def test_all_infinite_bounds_and_absent_blocks():
+    rng = np.random.default_rng(14)
+    n = 6
+    M = rng.standard_normal((n, n))
+    P = M @ M.T + np.eye(n)
+    q = rng.standard_normal(n)
+    x_unc = np.linalg.solve(P, -q)
+    inf = np.full(n, np.inf)
+    cases = [
+        QP(P=P, q=q),
+        QP(P=P, q=q, lb=-inf, ub=inf),
+        QP(P=P, q=q, C=rng.standard_normal((3, n)), l=-np.full(3, np.inf), u=np.full(3, np.inf)),
+        QP(P=P, q=q, A=np.zeros((0, n)), b=np.zeros(0), C=np.zeros((0, n)), l=np.zeros(0), u=np.zeros(0)),
+    ]
+    for qp in cases:
+        sol = solve_tight(qp)
+        assert int(sol.status) == Status.SOLVED
+        np.testing.assert_allclose(sol.x, x_unc, atol=1e-9)
+        assert np.all(np.asarray(sol.z_box) == 0.0)
+
+
+def test_one_variable_and_bounds_only():
+    sol = solve_tight(QP(P=np.array([[2.0]]), q=np.array([-10.0]), lb=np.array([-1.0]), ub=np.array([3.0])))
+    assert int(sol.status) == Status.SOLVED
+    np.testing.assert_allclose(sol.x, [3.0], atol=1e-9)
+    # stationarity 2·3 − 10 + z_box = 0 → z_box = +4 (upper bound active: positive)
+    np.testing.assert_allclose(sol.z_box, [4.0], atol=1e-8)
+    sol = solve_tight(QP(q=np.array([1.0, -1.0]), lb=np.array([-2.0, -2.0]), ub=np.array([2.0, 5.0])))
+    np.testing.assert_allclose(sol.x, [-2.0, 5.0], atol=1e-8)
+    np.testing.assert_allclose(sol.z_box, [-1.0, 1.0], atol=1e-8)
+
+
+def test_equality_only():
+    rng = np.random.default_rng(15)
+    n, m = 7, 3
+    M = rng.standard_normal((n, n))
+    P = M @ M.T + np.eye(n)
+    q, A, b = rng.standard_normal(n), rng.standard_normal((m, n)), rng.standard_normal(m)
+    K = np.block([[P, A.T], [A, np.zeros((m, m))]])
+    ref = np.linalg.solve(K, np.concatenate([-q, b]))
+    sol = solve_tight(QP(P=P, q=q, A=A, b=b))
+    assert int(sol.status) == Status.SOLVED
+    np.testing.assert_allclose(sol.x, ref[:n], atol=1e-9)
+    np.testing.assert_allclose(sol.y, ref[n:], atol=1e-8)
+
+
+def test_no_strict_interior():
+    # fixed variables (lb = ub) and two-sided rows with l = u: no strictly feasible point exists
+    rng = np.random.default_rng(16)
+    n = 6
+    M = rng.standard_normal((n, n))
+    P = M @ M.T + np.eye(n)
+    q = rng.standard_normal(n)
+    C = rng.standard_normal((2, n))
+    lb, ub = -np.ones(n), np.ones(n)
+    lb[0] = ub[0] = 0.3
+    qp = QP(P=P, q=q, C=C, l=np.array([0.1, -np.inf]), u=np.array([0.1, 0.5]), lb=lb, ub=ub)
+    sol, x_ref = _check_against_clarabel(qp)
+    np.testing.assert_allclose(sol.x[0], 0.3, atol=1e-8)
+    np.testing.assert_allclose(C[0] @ np.asarray(sol.x), 0.1, atol=1e-8)
+
+
+def _status_family():
+    """Same-shape QPs (n=2, 1 row): healthy, primal infeasible, unbounded, NaN data."""
+    P = np.diag([1.0, 1.0])
+    healthy = QP(P=P, q=np.array([1.0, -2.0]), C=np.array([[1.0, 1.0]]), l=np.array([-1.0]), u=np.array([1.0]),
+                 lb=np.array([-3.0, -3.0]), ub=np.array([3.0, 3.0]))
+    # x1 + x2 >= 2 but both x <= 0.5
+    infeasible = QP(P=P, q=np.array([0.0, 0.0]), C=np.array([[1.0, 1.0]]), l=np.array([2.0]), u=np.array([np.inf]),
+                    lb=np.array([-3.0, -3.0]), ub=np.array([0.5, 0.5]))
+    # P = diag(1, 0), q₂ < 0 and x₂ unbounded above
+    unbounded = QP(P=np.diag([1.0, 0.0]), q=np.array([0.0, -1.0]), C=np.array([[1.0, 0.0]]), l=np.array([-1.0]),
+                   u=np.array([1.0]), lb=np.array([-3.0, -np.inf]), ub=np.array([3.0, np.inf]))
+    healthy2 = healthy.replace(q=np.array([-0.5, 0.2]))
+    return [healthy, infeasible, unbounded, healthy2]
+
+
+def test_infeasible_and_unbounded_statuses():
+    healthy, infeasible, unbounded, _ = _status_family()
+    assert int(solve_default(healthy).status) == Status.SOLVED
+    s_inf = solve_default(infeasible)
+    assert int(s_inf.status) == Status.PRIMAL_INFEASIBLE
+    assert np.all(np.isfinite(np.asarray(s_inf.x)))
+    s_unb = solve_default(unbounded)
+    assert int(s_unb.status) == Status.DUAL_INFEASIBLE
+    assert np.all(np.isfinite(np.asarray(s_unb.x)))
+
+
+def test_bad_lanes_do_not_poison_batch():
+    fam = _status_family()
+    batch = stack(fam)
+    # a traced NaN in lane 3 (not concrete inside vmap): NUMERICAL_ERROR, never an exception
+    q = batch.q.copy()
+    nan_lane = batch.replace(q=np.concatenate([q, np.array([[np.nan, 0.0]])]))
+    nan_lane = nan_lane.replace(**{k: np.concatenate([getattr(batch, k), getattr(batch, k)[:1]])
+                                   for k in ("P", "C", "l", "u", "lb", "ub")})
+    sols = jax.jit(jax.vmap(solve_qp))(jax.tree_util.tree_map(jnp.asarray, nan_lane))
+    status = np.asarray(sols.status)
+    assert list(status) == [Status.SOLVED, Status.PRIMAL_INFEASIBLE, Status.DUAL_INFEASIBLE, Status.SOLVED,
+                            Status.NUMERICAL_ERROR]
+    assert np.all(np.isfinite(np.asarray(sols.x)))
+    for i in (0, 3):
+        single = solve_default(fam[i])
+        np.testing.assert_allclose(sols.x[i], single.x, atol=1e-12)
+    # no lane is SOLVED with a non-finite value
+    assert np.all(np.isfinite(np.asarray(sols.x)[status == Status.SOLVED]))
+
+
+def test_max_iter_status():
+    qp, _ = planted(np.random.default_rng(17), 20, 5, 8)
+    sol = jax.jit(lambda qp: solve_qp(qp, InteriorPoint(max_iter=2)))(qp)
+    assert int(sol.status) == Status.MAX_ITER
+    assert int(sol.iterations) == 2
+
+
+# -- API-edge validation ------------------------------------------------------------------------
+
+def test_validation_messages():
+    P = np.eye(3)
+    q = np.zeros(3)
+    with pytest.raises(ValueError, match="Inconsistent number of variables"):
+        solve_qp(QP(P=P, q=np.zeros(4)))
+    with pytest.raises(ValueError, match="square"):
+        solve_qp(QP(P=np.zeros((3, 4))))
+    with pytest.raises(ValueError, match="Cannot infer"):
+        solve_qp(QP())
+    with pytest.raises(ValueError, match="A and QP.b come together"):
+        solve_qp(QP(P=P, A=np.ones((1, 3))))
+    with pytest.raises(ValueError, match="rows but QP.b"):
+        solve_qp(QP(P=P, A=np.ones((2, 3)), b=np.ones(3)))
+    with pytest.raises(ValueError, match="batch axis"):
+        solve_qp(QP(P=np.stack([P, P]), q=np.stack([q, q])))
+    with pytest.raises(ValueError, match="lower bounds must not exceed"):
+        solve_qp(QP(P=P, lb=np.ones(3), ub=np.zeros(3)))
+    with pytest.raises(ValueError, match=r"QP.l\[1\]"):
+        solve_qp(QP(P=P, C=np.eye(3), l=np.array([0.0, 2.0, 0.0]), u=np.ones(3)))
+    with pytest.raises(ValueError, match="NaN"):
+        solve_qp(QP(P=P, q=np.array([0.0, np.nan, 0.0])))
+    with pytest.raises(ValueError, match="only the bounds"):
+        solve_qp(QP(P=P, q=np.array([0.0, np.inf, 0.0])))
+    with pytest.raises(ValueError, match="give C as well"):
+        solve_qp(QP(P=P, l=np.zeros(3)))
+    with pytest.raises(ValueError, match="not symmetric"):
+        solve_qp(QP(P=np.triu(np.ones((3, 3)))))
+    with pytest.raises(TypeError, match="InteriorPoint"):
+        solve_qp(QP(P=P), solver="ipm")
+    with pytest.raises(ValueError, match="max_iter"):
+        InteriorPoint(max_iter=0)

@@ -1,0 +1,102 @@
+"""Reverse-mode differentiation of the QP solution map by the implicit function theorem.
+
+At a solution with one-sided groups c_k(x) = J_k x − h_k = s_k ≥ 0 and duals z_k ≥ 0, the KKT system
+
+    P x + q + Aᵀy − Σ J_kᵀ z_k = 0,    A x = b,    z_k ∘ (J_k x − h_k) = 0 (smoothed: = μ)
+
+linearizes, after eliminating dz_k = −D_k (J_k dx + dJ_k x − dh_k) with D_k = z_k / s_k, to
+
+    [K  Aᵀ] [dx]   [−(dP x + dq + dAᵀy − Σ dJ_kᵀ z_k) − Σ J_kᵀ D_k (dJ_k x − dh_k)]
+    [A  0 ] [dy] = [−(dA x − db)                                                  ],   K = P + Σ J_kᵀ D_k J_k.
+
+The matrix is symmetric, so the vector-Jacobian product solves it once with the cotangents
+(x̄ − Σ J_kᵀ D_k z̄_k, ȳ) as right-hand side, giving (u, v), and then, with t = C u − z̄, t_box = u − z̄_box:
+
+    q̄ = −u,   P̄ = −½(u xᵀ + x uᵀ),   Ā = −(y uᵀ + v xᵀ),   b̄ = v,
+    C̄ = −z uᵀ − ((D_l + D_u) t) xᵀ,   l̄ = D_l t,   ū = D_u t,   lb̄ = D_lb t_box,   ub̄ = D_ub t_box.
+
+The system is solved with one Cholesky factor of K + εI + AᵀA/δ (ε, δ tiny; safe for redundant
+equalities and singular K) and `refine` steps of iterative refinement towards δ = ε = 0 that reuse the
+factor. Lanes whose status is not SOLVED or MAX_ITER get zero gradients (their "solution" is not a
+solution); every gradient is finite.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wbqp_jax.qp import kkt
+from wbqp_jax.qp.kkt import Dense, mm
+from wbqp_jax.qp.problem import Solution, Status
+from wbqp_jax.qp.solvers import Implicit, Relaxed
+
+
+def _weights(diff, s, z, mask, dtype):
+    """D_k = z_k / s_k at the solution (Implicit) or at the smoothed complementarity point (Relaxed)."""
+    is64 = np.dtype(dtype) == np.float64
+    d_max = 1e14 if is64 else 1e7
+    if isinstance(diff, Relaxed):
+        mu = jnp.asarray(diff.mu, dtype)
+        r = s - z
+        s_t = 0.5 * (r + jnp.sqrt(r * r + 4.0 * mu))
+        D = mu / (s_t * s_t)  # z̃ / s̃ with z̃ = μ / s̃
+    else:
+        D = z / jnp.maximum(s, jnp.finfo(dtype).tiny)
+    return mask * jnp.clip(D, 0.0, d_max)
+
+
+def vjp(diff, d: Dense, sol: Solution, s, zg, ct: Solution) -> Dense:
+    """Cotangent of the canonical problem given the cotangent `ct` of the solution."""
+    dtype = d.q.dtype
+    is64 = np.dtype(dtype) == np.float64
+    bnd = kkt.bounds(d)
+    D = _weights(diff, s, zg, bnd.mask, dtype)
+    Dl, Du, Dlb, Dub = kkt.split(D, d.m_in, d.n)
+    Dc, Db = Dl + Du, Dlb + Dub
+    x, y, z = sol.x, sol.y, sol.z
+
+    def zero_if_none(v, like):
+        return jnp.zeros_like(like) if v is None else jnp.nan_to_num(v)
+
+    xb, yb = zero_if_none(ct.x, x), zero_if_none(ct.y, y)
+    zb, zbb = zero_if_none(ct.z, z), zero_if_none(ct.z_box, sol.z_box)
+
+    # Unknowns (u, v, w) with w = D_c (C u − z̄) kept explicit, so a huge D_c (active row) never
+    # multiplies a cancelling difference; its row is written C u − w/D_c = z̄ when D_c ≥ 1 and
+    # D_c C u − w = D_c z̄ otherwise, so every entry stays bounded.
+    big = Dc >= 1.0
+    Rw = jnp.where(big, 1.0, Dc)
+    dw = jnp.where(big, 1.0 / jnp.where(big, Dc, 1.0), 1.0)
+    n, me, mi = d.n, d.m_eq, d.m_in
+    M = jnp.block([
+        [d.P + jnp.diag(Db), d.A.T, d.C.T],
+        [d.A, jnp.zeros((me, me), dtype), jnp.zeros((me, mi), dtype)],
+        [Rw[:, None] * d.C, jnp.zeros((mi, me), dtype), -jnp.diag(dw)],
+    ])
+    rhs = jnp.concatenate([xb + Db * zbb, yb, Rw * zb])
+    sol_vec = kkt.solve_equilibrated(M, rhs, n, refine=diff.refine, eps=1e-11 if is64 else 1e-5)
+    u, v, w = sol_vec[:n], sol_vec[n:n + me], sol_vec[n + me:]
+    # Db (u − z̄_box) from the first block row, free of the huge-Db cancellation.
+    wb = xb - mm(d.P, u) - mm(d.A.T, v) - mm(d.C.T, w)
+
+    def share(Dk, Dsum, wk):
+        return jnp.where(Dsum > 0, Dk / jnp.where(Dsum > 0, Dsum, 1.0), 0.0) * wk
+
+    grads = Dense(
+        P=-0.5 * (jnp.outer(u, x) + jnp.outer(x, u)),
+        q=-u,
+        A=-(jnp.outer(y, u) + jnp.outer(v, x)),
+        b=v,
+        C=-jnp.outer(z, u) - jnp.outer(w, x),
+        l=share(Dl, Dc, w),
+        u=share(Du, Dc, w),
+        lb=share(Dlb, Db, wb),
+        ub=share(Dub, Db, wb),
+    )
+    valid = (sol.status == Status.SOLVED) | (sol.status == Status.MAX_ITER)
+    return jax.tree_util.tree_map(lambda g: jnp.where(valid & jnp.isfinite(g), g, 0.0), grads)
+
+
+__all__ = ["Implicit", "Relaxed", "vjp"]

@@ -1,0 +1,402 @@
+"""Shared KKT machinery: the canonical dense problem, API-edge validation, residuals, linear algebra.
+
+The canonical problem `Dense` has every block present (absent blocks become zero-row arrays, missing
+bounds ±inf), so the solvers see one fixed structure::
+
+    min ½ xᵀPx + qᵀx   s.t.   A x = b,   l ≤ C x ≤ u,   lb ≤ x ≤ ub
+
+Inequalities are handled as four groups of one-sided constraints ``c_k(x) = J_k x − h_k ≥ 0``::
+
+    Cx − l ≥ 0,   u − Cx ≥ 0,   x − lb ≥ 0,   ub − x ≥ 0
+
+stacked in that order into one vector of length 2 m_in + 2 n. An infinite bound is masked out: its
+dual is held at 0, its slack at 1, and it contributes nothing to any sum, so ±inf never enters the
+arithmetic. With nonnegative duals z_k of the groups, the contract duals are
+``z = z_u − z_l`` and ``z_box = z_ub − z_lb`` (DESIGN.md §2 sign convention).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wbqp_jax._pytree import pytree_dataclass
+from wbqp_jax.qp.problem import QP, Solution
+
+HIGHEST = jax.lax.Precision.HIGHEST
+
+
+def mm(a, b):
+    """Matrix product at full float32 precision (TF32, the GPU default, breaks interior points)."""
+    return jnp.matmul(a, b, precision=HIGHEST)
+
+
+def inf_norm(v):
+    """‖v‖∞, 0 for an empty vector."""
+    if v.size == 0:
+        return jnp.zeros((), v.dtype)
+    return jnp.max(jnp.abs(v))
+
+
+@pytree_dataclass
+class Dense:
+    """The canonical problem: every field an array (see the module docstring)."""
+
+    P: jax.Array
+    q: jax.Array
+    A: jax.Array
+    b: jax.Array
+    C: jax.Array
+    l: jax.Array
+    u: jax.Array
+    lb: jax.Array
+    ub: jax.Array
+
+    @property
+    def n(self) -> int:
+        return self.q.shape[-1]
+
+    @property
+    def m_eq(self) -> int:
+        return self.b.shape[-1]
+
+    @property
+    def m_in(self) -> int:
+        return self.l.shape[-1]
+
+
+# ----------------------------------------------------------------------------------------------
+# API edge: validation and canonicalization (Python level, before tracing where shapes are known).
+
+
+_FIELDS = ("P", "q", "A", "b", "C", "l", "u", "lb", "ub")
+_NDIM = {"P": 2, "q": 1, "A": 2, "b": 1, "C": 2, "l": 1, "u": 1, "lb": 1, "ub": 1}
+
+
+def _is_concrete(x) -> bool:
+    return not isinstance(x, jax.core.Tracer)
+
+
+def canonicalize(qp: QP) -> Dense:
+    """Validate `qp` and fill absent blocks. Raises `ValueError` with a fix-it message.
+
+    Shapes are always checked (they are static even under `jit`/`vmap`); value checks (NaN, l > u,
+    lb > ub, asymmetric P) run only on concrete inputs, since traced values are unknown at trace time.
+    A traced NaN makes the solver return `Status.NUMERICAL_ERROR` instead.
+    """
+    if not isinstance(qp, QP):
+        raise TypeError(f"solve_qp expects a wbqp_jax.QP, got {type(qp).__name__}; build one with QP(P=..., q=..., ...).")
+    given = {}
+    for name in _FIELDS:
+        value = getattr(qp, name)
+        if value is None:
+            continue
+        if not hasattr(value, "shape"):
+            value = np.asarray(value)
+        if value.ndim != _NDIM[name]:
+            hint = " (a leading batch axis is not part of the QP: batch with jax.vmap)" if value.ndim == _NDIM[name] + 1 else ""
+            raise ValueError(f"QP.{name} must have {_NDIM[name]} dimensions, got shape {tuple(value.shape)}{hint}.")
+        given[name] = value
+
+    # n from every field that carries it; all must agree.
+    n_sources = {}
+    for name, axis in (("P", 0), ("P", 1), ("q", 0), ("A", 1), ("C", 1), ("lb", 0), ("ub", 0)):
+        if name in given:
+            n_sources.setdefault(name, given[name].shape[axis])
+            if given[name].shape[axis] != n_sources[name]:
+                raise ValueError(f"QP.P must be square (n, n), got shape {tuple(given['P'].shape)}.")
+    if not n_sources:
+        raise ValueError("Cannot infer the number of variables n: give at least one of P, q, A, C, lb, ub.")
+    ns = set(n_sources.values())
+    if len(ns) != 1:
+        listing = ", ".join(f"{k} says n={v}" for k, v in n_sources.items())
+        raise ValueError(f"Inconsistent number of variables: {listing}. Every block must have n columns.")
+    n = ns.pop()
+
+    if ("A" in given) != ("b" in given):
+        raise ValueError("QP.A and QP.b come together: give both (A x = b) or neither.")
+    if "A" in given and given["A"].shape[0] != given["b"].shape[0]:
+        raise ValueError(f"QP.A has {given['A'].shape[0]} rows but QP.b has {given['b'].shape[0]} entries.")
+    if "C" not in given and ("l" in given or "u" in given):
+        raise ValueError("QP.l / QP.u bound C x: give C as well (or use lb / ub for bounds on x).")
+    if "C" in given:
+        m_in = given["C"].shape[0]
+        if "l" not in given and "u" not in given:
+            raise ValueError("QP.C is given without l or u: give at least one side of l <= C x <= u.")
+        for side in ("l", "u"):
+            if side in given and given[side].shape[0] != m_in:
+                raise ValueError(f"QP.C has {m_in} rows but QP.{side} has {given[side].shape[0]} entries.")
+
+    floats = [v.dtype for v in given.values() if jnp.issubdtype(v.dtype, jnp.floating)]
+    dtype = jnp.result_type(*floats) if floats else jnp.result_type(float)
+    if not jnp.issubdtype(dtype, jnp.floating) or jnp.issubdtype(dtype, jnp.complexfloating):
+        raise ValueError(f"QP fields must be real floating point, got {dtype}.")
+    for name, value in given.items():
+        if jnp.issubdtype(value.dtype, jnp.complexfloating):
+            raise ValueError(f"QP.{name} is complex; the QP must be real.")
+
+    _check_values(given)
+
+    def get(name, default):
+        return jnp.asarray(given[name], dtype) if name in given else default
+
+    m_eq = given["A"].shape[0] if "A" in given else 0
+    m_in = given["C"].shape[0] if "C" in given else 0
+    inf = jnp.asarray(jnp.inf, dtype)
+    P = get("P", jnp.zeros((n, n), dtype))
+    return Dense(
+        P=0.5 * (P + P.T),
+        q=get("q", jnp.zeros((n,), dtype)),
+        A=get("A", jnp.zeros((0, n), dtype)),
+        b=get("b", jnp.zeros((0,), dtype)),
+        C=get("C", jnp.zeros((m_in, n), dtype)),
+        l=get("l", jnp.full((m_in,), -inf)),
+        u=get("u", jnp.full((m_in,), inf)),
+        lb=get("lb", jnp.full((n,), -inf)),
+        ub=get("ub", jnp.full((n,), inf)),
+    )
+
+
+def _check_values(given):
+    """Value checks on concrete inputs (skipped for tracers)."""
+    conc = {k: np.asarray(v) for k, v in given.items() if _is_concrete(v)}
+    for name, v in conc.items():
+        if np.isnan(v).any():
+            idx = tuple(int(i) for i in np.argwhere(np.isnan(v))[0])
+            raise ValueError(f"QP.{name} contains NaN (first at index {idx}); NaN is never a valid bound or coefficient.")
+        if name in ("P", "q", "A", "b", "C") and np.isinf(v).any():
+            raise ValueError(f"QP.{name} contains ±inf; only the bounds l, u, lb, ub may be infinite (meaning 'no bound').")
+    for lo, hi in (("l", "u"), ("lb", "ub")):
+        if lo in conc:
+            if np.any(conc[lo] == np.inf):
+                raise ValueError(f"QP.{lo} contains +inf: a lower bound of +inf can never be met.")
+        if hi in conc:
+            if np.any(conc[hi] == -np.inf):
+                raise ValueError(f"QP.{hi} contains -inf: an upper bound of -inf can never be met.")
+        if lo in conc and hi in conc:
+            bad = np.argwhere(conc[lo] > conc[hi])
+            if bad.size:
+                i = int(bad[0][0])
+                raise ValueError(
+                    f"QP.{lo}[{i}] = {conc[lo][i]} > QP.{hi}[{i}] = {conc[hi][i]}: lower bounds must not exceed upper bounds."
+                )
+    if "P" in conc:
+        P = conc["P"].astype(np.float64)
+        asym = np.max(np.abs(P - P.T)) if P.size else 0.0
+        if asym > 1e-5 * max(1.0, np.max(np.abs(P)) if P.size else 0.0):
+            raise ValueError(
+                f"QP.P is not symmetric (max |P - Pᵀ| = {asym:.3g}); pass ½(P + Pᵀ) — the objective only sees the symmetric part."
+            )
+
+
+def finite_inputs(d: Dense) -> jax.Array:
+    """True when no coefficient is non-finite and no bound is NaN (traced-input check)."""
+    ok = jnp.array(True)
+    for name in ("P", "q", "A", "b", "C"):
+        v = getattr(d, name)
+        if v.size:
+            ok &= jnp.all(jnp.isfinite(v))
+    for name in ("l", "u", "lb", "ub"):
+        v = getattr(d, name)
+        if v.size:
+            ok &= ~jnp.any(jnp.isnan(v))
+    return ok
+
+
+def sanitize(d: Dense) -> Dense:
+    """Replace NaN/inf coefficients by 0 and NaN bounds by 'no bound', so a bad lane cannot poison the loop."""
+    def clean(v):
+        return jnp.where(jnp.isfinite(v), v, 0.0)
+
+    def clean_bound(v, fill):
+        return jnp.where(jnp.isnan(v), fill, v)
+
+    return Dense(
+        P=clean(d.P), q=clean(d.q), A=clean(d.A), b=clean(d.b), C=clean(d.C),
+        l=clean_bound(d.l, -jnp.inf), u=clean_bound(d.u, jnp.inf),
+        lb=clean_bound(d.lb, -jnp.inf), ub=clean_bound(d.ub, jnp.inf),
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# One-sided constraint groups.
+
+
+@pytree_dataclass
+class Bounds:
+    """Finite-masked bounds: `h` holds the offsets of c(x) = J x − h (0 where masked), `mask` 1/0."""
+
+    h: jax.Array      # (2 m_in + 2 n,) = [l, −u, lb, −ub] with infinite entries replaced by 0
+    mask: jax.Array   # (2 m_in + 2 n,) 1.0 where the bound is finite
+
+
+def bounds(d: Dense) -> Bounds:
+    def fin(v):
+        return jnp.isfinite(v)
+
+    mask = jnp.concatenate([fin(d.l), fin(d.u), fin(d.lb), fin(d.ub)]).astype(d.q.dtype)
+    h = jnp.concatenate([d.l, -d.u, d.lb, -d.ub])
+    return Bounds(h=jnp.where(mask > 0, h, 0.0), mask=mask)
+
+
+def J_apply(dx, Cdx):
+    """J dx for the stacked groups, given C dx."""
+    return jnp.concatenate([Cdx, -Cdx, dx, -dx])
+
+
+def split(v, m_in, n):
+    return v[:m_in], v[m_in:2 * m_in], v[2 * m_in:2 * m_in + n], v[2 * m_in + n:]
+
+
+def JT_apply(d: Dense, v):
+    """Jᵀ v = Cᵀ(v_l − v_u) + v_lb − v_ub."""
+    vl, vu, vlb, vub = split(v, d.m_in, d.n)
+    return mm(d.C.T, vl - vu) + vlb - vub
+
+
+def JT_D_J(d: Dense, w):
+    """Jᵀ diag(w) J = Cᵀ diag(w_l + w_u) C + diag(w_lb + w_ub), box kept diagonal."""
+    wl, wu, wlb, wub = split(w, d.m_in, d.n)
+    return mm(d.C.T * (wl + wu)[None, :], d.C) + jnp.diag(wlb + wub)
+
+
+def contract_duals(d: Dense, zk):
+    """(z, z_box) of the contract from the nonnegative group duals."""
+    zl, zu, zlb, zub = split(zk, d.m_in, d.n)
+    return zu - zl, zub - zlb
+
+
+def group_duals(d: Dense, z, z_box):
+    """Nonnegative group duals from contract duals (z₋ on lower sides, z₊ on upper sides)."""
+    return jnp.concatenate([jnp.maximum(-z, 0), jnp.maximum(z, 0), jnp.maximum(-z_box, 0), jnp.maximum(z_box, 0)])
+
+
+# ----------------------------------------------------------------------------------------------
+# Residuals of the contract (in the problem's units).
+
+
+@pytree_dataclass
+class Residuals:
+    primal: jax.Array
+    dual: jax.Array
+    gap: jax.Array
+    primal_scale: jax.Array
+    dual_scale: jax.Array
+    gap_scale: jax.Array
+
+
+def residuals(d: Dense, x, y, z, z_box) -> Residuals:
+    """Absolute primal / dual residuals and duality gap (solvers.py docstring), with their scales."""
+    Px = mm(d.P, x)
+    Ax = mm(d.A, x)
+    Cx = mm(d.C, x)
+    viol_c = jnp.maximum(jnp.maximum(d.l - Cx, Cx - d.u), 0.0)
+    viol_x = jnp.maximum(jnp.maximum(d.lb - x, x - d.ub), 0.0)
+    primal = jnp.maximum(jnp.maximum(inf_norm(Ax - d.b), inf_norm(viol_c)), inf_norm(viol_x))
+    ATy, CTz = mm(d.A.T, y), mm(d.C.T, z)
+    dual = inf_norm(Px + d.q + ATy + CTz + z_box)
+
+    def support(lo, hi, w):
+        # Σ hi w₊ − Σ lo w₋; a dual on an infinite side is not a valid dual point (the gap is +inf).
+        hi_f = jnp.where(jnp.isfinite(hi), hi, 0.0)
+        lo_f = jnp.where(jnp.isfinite(lo), lo, 0.0)
+        wp, wm = jnp.maximum(w, 0.0), jnp.maximum(-w, 0.0)
+        return jnp.sum(hi_f * wp) - jnp.sum(lo_f * wm), jnp.sum(jnp.abs(hi_f * wp)) + jnp.sum(jnp.abs(lo_f * wm))
+
+    s_c, a_c = support(d.l, d.u, z)
+    s_x, a_x = support(d.lb, d.ub, z_box)
+    xPx, qx, by = jnp.dot(x, Px), jnp.dot(d.q, x), jnp.dot(d.b, y)
+    gap = jnp.abs(xPx + qx + by + s_c + s_x)
+    return Residuals(
+        primal=primal,
+        dual=dual,
+        gap=gap,
+        primal_scale=jnp.maximum(jnp.maximum(inf_norm(Ax), inf_norm(d.b) if d.m_eq else 0.0), jnp.maximum(inf_norm(Cx), inf_norm(x))),
+        dual_scale=jnp.maximum(jnp.maximum(inf_norm(Px), inf_norm(d.q)), jnp.maximum(jnp.maximum(inf_norm(ATy), inf_norm(CTz)), inf_norm(z_box))),
+        gap_scale=jnp.abs(xPx) + jnp.abs(qx) + jnp.abs(by) + a_c + a_x,
+    )
+
+
+def converged(r: Residuals, tol, rtol):
+    return (
+        (r.primal <= tol + rtol * r.primal_scale)
+        & (r.dual <= tol + rtol * r.dual_scale)
+        & (r.gap <= tol + rtol * r.gap_scale)
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# Linear algebra: the regularized, reduced KKT system.
+#
+#     [K   Aᵀ ] [dx]   [r1]            K symmetric PSD (P + JᵀDJ + ρI)
+#     [A  −δI ] [dy] = [r2]     ⇔     (K + AᵀA/δ) dx = r1 + Aᵀ r2 / δ,   dy = (A dx − r2)/δ
+#
+# One Cholesky factor of the n × n matrix per system; `refine` steps of iterative refinement against
+# a target system (e.g. δ = 0) reuse that factor.
+
+
+def chol_factor(M):
+    return jnp.linalg.cholesky(M, symmetrize_input=False)
+
+
+def chol_solve(L, r):
+    return jax.scipy.linalg.cho_solve((L, True), r)
+
+
+def solve_reduced(L, A, delta, r1, r2):
+    """Solve the regularized system with the factor L of K + AᵀA/δ."""
+    dx = chol_solve(L, r1 + mm(A.T, r2) / delta)
+    dy = (mm(A, dx) - r2) / delta
+    return dx, dy
+
+
+def solve_refined(L, K_apply, A, delta, delta_target, r1, r2, steps):
+    """Solve [K Aᵀ; A −δ_t I][dx; dy] = [r1; r2] by refinement from the factor of the δ-regularized one."""
+    dx, dy = solve_reduced(L, A, delta, r1, r2)
+    for _ in range(steps):
+        e1 = r1 - K_apply(dx) - mm(A.T, dy)
+        e2 = r2 - mm(A, dx) + delta_target * dy
+        cx, cy = solve_reduced(L, A, delta, e1, e2)
+        dx, dy = dx + cx, dy + cy
+    return dx, dy
+
+
+def solve_equilibrated(M, r, n_pos, refine=3, eps=1e-11, passes=6):
+    """Solve the square system M y = r robustly: Ruiz equilibration, a regularized LU, refinement.
+
+    Rows and columns are scaled to unit infinity norm (Ruiz), the diagonal is shifted by +eps on the
+    first `n_pos` unknowns and −eps on the rest (quasi-definite sign pattern, which keeps LU
+    well-defined for singular systems such as redundant equalities), and `refine` steps of iterative
+    refinement against the unshifted system reuse the one LU factor.
+    """
+    size = M.shape[0]
+    if size == 0:
+        return r
+    R = jnp.ones(size, M.dtype)
+    S = jnp.ones(size, M.dtype)
+    Ms = M
+    for _ in range(passes):
+        rr = 1.0 / jnp.sqrt(jnp.maximum(jnp.max(jnp.abs(Ms), axis=1), 1e-30))
+        ss = 1.0 / jnp.sqrt(jnp.maximum(jnp.max(jnp.abs(Ms), axis=0), 1e-30))
+        Ms = rr[:, None] * Ms * ss[None, :]
+        R, S = R * rr, S * ss
+    sign = jnp.concatenate([jnp.ones(n_pos, M.dtype), -jnp.ones(size - n_pos, M.dtype)])
+    lu = jax.scipy.linalg.lu_factor(Ms + jnp.diag(eps * sign))
+    rs = R * r
+    ys = jax.scipy.linalg.lu_solve(lu, rs)
+    for _ in range(refine):
+        ys = ys + jax.scipy.linalg.lu_solve(lu, rs - mm(Ms, ys))
+    return S * ys
+
+
+def solution_from(d: Dense, x, y, zk, status, iterations) -> Solution:
+    """Assemble a `Solution` with contract residuals computed from the returned (x, y, z, z_box)."""
+    z, z_box = contract_duals(d, zk)
+    r = residuals(d, x, y, z, z_box)
+    return Solution(
+        x=x, y=y, z=z, z_box=z_box,
+        status=jnp.asarray(status, jnp.int32),
+        iterations=jnp.asarray(iterations, jnp.int32),
+        primal_residual=r.primal, dual_residual=r.dual, gap=r.gap,
+    )

@@ -1,0 +1,171 @@
+"""Solver and differentiation settings: frozen, hashable, static (never traced).
+
+A settings object holds hyper-parameters only. It is passed to `solve_qp` and becomes part of the
+compiled program's structure, so two different settings compile two programs and changing data never
+retraces.
+
+Tolerances. `tol` bounds the absolute (infinity-norm) primal residual, dual residual and duality gap at
+return::
+
+    primal = max(‖Ax − b‖∞, ‖(l − Cx)₊, (Cx − u)₊‖∞, ‖(lb − x)₊, (x − ub)₊‖∞)
+    dual   = ‖P x + q + Aᵀy + Cᵀz + z_box‖∞
+    gap    = |xᵀPx + qᵀx + bᵀy + Σ u z₊ − Σ l z₋ + Σ ub z_box₊ − Σ lb z_box₋|
+
+A lane is `SOLVED` when each is ≤ `tol + rtol · scale`, where `scale` is the infinity norm of the
+terms that make up the residual (e.g. ‖Px‖, ‖q‖, ‖Aᵀy‖, … for the dual residual). `tol=None` and
+`rtol=None` pick dtype-dependent defaults:
+
+    float64: tol = 1e-8, rtol = 0      (purely absolute, as DESIGN.md §2 states)
+    float32: tol = 1e-4, rtol = 1e-5   (float32 rounds ‖Px‖ to ~1e-7 relative, so a purely absolute
+                                        1e-4 is out of reach on problems with large entries)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+
+def _default_tol(dtype, tol, rtol):
+    """The (tol, rtol) pair actually used for `dtype` (see the module docstring)."""
+    is64 = np.dtype(dtype) == np.float64
+    if tol is None:
+        tol = 1e-8 if is64 else 1e-4
+    if rtol is None:
+        rtol = 0.0 if is64 else 1e-5
+    return float(tol), float(rtol)
+
+
+@dataclasses.dataclass(frozen=True)
+class InteriorPoint:
+    """Proximal primal-dual interior point method (the default solver), in the manner of PIQP.
+
+    Schwan, Jiang, Kuhn, Jones, "PIQP: A Proximal Interior-Point Quadratic Programming Solver" (2023):
+    a proximal method of multipliers whose inner problems are solved by one Mehrotra predictor-corrector
+    interior point step each. With the proximal centres moved to the current iterate every iteration,
+    the regularization ρ (primal) and δ (dual) only changes the Newton step, never the fixed point, and
+    keeps the step's linear system positive definite for redundant equalities, singular PSD `P` and
+    problems without a strict interior.
+
+    Box bounds enter the step as diagonal terms; general rows `C` as `Cᵀ W⁻¹ C`; equalities as `AᵀA/δ`.
+
+    Attributes:
+      tol, rtol: stopping tolerances (module docstring); `None` picks dtype defaults.
+      max_iter: iteration cap (then status `MAX_ITER`).
+      rho_init, delta_init: initial proximal weights; each shrinks by (1 − α) per step down to
+        `reg_min` (None → 1e-10 in float64, 1e-6 in float32 for ρ and 1e-4 for δ, because `AᵀA/δ`
+        must stay representable next to `P` in float32).
+      infeasibility_tol: relative tolerance of the primal/dual infeasibility certificates.
+      eliminate_equalities: solve in the null space of `A` (x = x_p + Z w, computed once per problem
+        by an SVD), so each step factors an (n − m_eq)-square matrix instead of an n-square one. Faster
+        when there are many equality rows; requires `A` to have full row rank (a rank-deficient `A`
+        returns `NUMERICAL_ERROR` with this option: use the default then).
+    """
+
+    tol: float | None = None
+    rtol: float | None = None
+    max_iter: int = 50
+    rho_init: float = 1e-6
+    delta_init: float = 1e-4
+    reg_min: float | None = None
+    infeasibility_tol: float = 1e-6
+    eliminate_equalities: bool = False
+
+    def __post_init__(self):
+        _check_positive(self, "max_iter", "rho_init", "delta_init", "infeasibility_tol")
+        _check_optional_positive(self, "tol", "rtol", "reg_min")
+
+
+@dataclasses.dataclass(frozen=True)
+class ADMM:
+    """Operator-splitting solver in the manner of OSQP (Stellato et al., 2020).
+
+    Iterates on ``min ½xᵀPx + qᵀx  s.t.  l̃ ≤ Ãx ≤ ũ`` with Ã = [A; C; I] (equalities as l̃ = ũ = b;
+    the identity rows are kept diagonal, never formed), with step-size ρ per row (ρ_eq = 1e3 ρ on
+    equality rows) and the OSQP update of ρ from the ratio of scaled residuals every
+    `check_every` iterations (one refactorization per update).
+
+    Attributes:
+      tol, rtol: stopping tolerances (see module docstring); `None` picks dtype defaults.
+      max_iter: iteration cap.
+      rho: initial step size ρ; sigma: primal proximal weight σ; alpha: over-relaxation α ∈ (0, 2).
+      adaptive_rho: rescale ρ every `check_every` iterations by sqrt(‖r_prim‖/‖r_dual‖) (OSQP rule).
+      check_every: iterations between termination checks / ρ updates (each block reuses one factor).
+      fixed_iterations: run exactly `max_iter` iterations (no early exit, constant cost: for RL loops);
+        status is still computed at the end.
+      infeasibility_tol: tolerance of OSQP's infeasibility certificates.
+    """
+
+    tol: float | None = None
+    rtol: float | None = None
+    max_iter: int = 4000
+    rho: float = 0.1
+    sigma: float = 1e-6
+    alpha: float = 1.6
+    adaptive_rho: bool = True
+    check_every: int = 25
+    fixed_iterations: bool = False
+    infeasibility_tol: float = 1e-5
+
+    def __post_init__(self):
+        _check_positive(self, "max_iter", "rho", "sigma", "check_every", "infeasibility_tol")
+        _check_optional_positive(self, "tol", "rtol")
+        if not 0.0 < self.alpha < 2.0:
+            raise ValueError(f"ADMM(alpha={self.alpha}): the over-relaxation must lie in (0, 2).")
+
+
+@dataclasses.dataclass(frozen=True)
+class Implicit:
+    """Differentiate by the implicit function theorem on the KKT conditions at the solution (default).
+
+    With D = Z S⁻¹ (duals over slacks of each one-sided inequality at the returned point), the
+    linearized KKT system is ``[P + JᵀDJ, Aᵀ; A, 0]``; its solution with the cotangent as right-hand
+    side gives the vector-Jacobian product for every field of the QP. At an exact solution this is the
+    active-set derivative: zero for the inactive bounds, and no information flows through an active
+    bound (the gradient of x with respect to q along it vanishes).
+
+    Attributes:
+      refine: iterative-refinement steps on the (singular-safe, regularized) backward system.
+    """
+
+    refine: int = 3
+
+    def __post_init__(self):
+        if self.refine < 0:
+            raise ValueError(f"Implicit(refine={self.refine}) must be >= 0.")
+
+
+@dataclasses.dataclass(frozen=True)
+class Relaxed:
+    """Differentiate a smoothed KKT system that keeps gradients informative at active constraints.
+
+    Each complementarity pair (slack s ≥ 0, dual z ≥ 0) at the solution is replaced by the point of the
+    smoothed complementarity ``s̃ z̃ = mu, s̃ − z̃ = s − z`` (Chen–Harker–Kanzow–Smale smoothing),
+    and the implicit derivative is taken with D = z̃/s̃. An active bound then still passes a share of
+    the gradient to the variables it blocks, and a nearly-active inactive one already feels it;
+    `mu → 0` recovers `Implicit()`. `mu` is in the units of slack × dual.
+    """
+
+    mu: float = 1e-3
+    refine: int = 3
+
+    def __post_init__(self):
+        if not self.mu > 0:
+            raise ValueError(f"Relaxed(mu={self.mu}) must be > 0 (mu -> 0 is Implicit()).")
+        if self.refine < 0:
+            raise ValueError(f"Relaxed(refine={self.refine}) must be >= 0.")
+
+
+def _check_positive(obj, *names):
+    for name in names:
+        value = getattr(obj, name)
+        if not value > 0:
+            raise ValueError(f"{type(obj).__name__}({name}={value!r}) must be > 0.")
+
+
+def _check_optional_positive(obj, *names):
+    for name in names:
+        value = getattr(obj, name)
+        if value is not None and not value >= 0:
+            raise ValueError(f"{type(obj).__name__}({name}={value!r}) must be >= 0 or None (dtype default).")
