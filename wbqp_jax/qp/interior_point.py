@@ -176,8 +176,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(s)) & jnp.all(jnp.isfinite(z))
         r = contract(x, y, z)
         conv = kkt.converged(r, tol, rtol)
-        pinf = _primal_infeasible(d, mask, h, y - st.y, mask * jnp.maximum(z - st.z, 0.0), eps_inf) & ~(r.primal <= tol + rtol * r.primal_scale)
-        dinf = _dual_infeasible(d, mask, x - st.x, eps_inf) & ~(r.dual <= tol + rtol * r.dual_scale)
+        pinf = kkt.primal_infeasible(d, mask, h, y - st.y, mask * jnp.maximum(z - st.z, 0.0), eps_inf) & ~(r.primal <= tol + rtol * r.primal_scale)
+        dinf = kkt.dual_infeasible(d, mask, x - st.x, eps_inf) & ~(r.dual <= tol + rtol * r.dual_scale)
         k = st.k + 1
         status = jnp.select(
             [~finite, conv, pinf, dinf],
@@ -193,26 +193,3 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     st = jax.lax.while_loop(cond, body, state)
     sol = kkt.solution_from(d, st.x, st.y, st.z, st.status, st.k)
     return sol, st.s, st.z
-
-
-def _primal_infeasible(d: Dense, mask, h, dy, dz, eps):
-    """Farkas certificate on the dual step (dy, dz ≥ 0): Aᵀdy − Jᵀdz ≈ 0 and bᵀdy − hᵀdz < 0.
-
-    If x satisfied Ax = b, Jx ≥ h then bᵀdy = xᵀJᵀdz ≥ hᵀdz, so a (dy, dz) meeting both conditions
-    proves that no x does (cf. OSQP §3.4, here for one-sided groups).
-    """
-    scale = jnp.maximum(kkt.inf_norm(dy), kkt.inf_norm(dz))
-    res = kkt.inf_norm(mm(d.A.T, dy) - kkt.JT_apply(d, dz))
-    supp = jnp.dot(d.b, dy) - jnp.dot(h, mask * dz)
-    return (scale > 0) & (res <= eps * scale) & (supp <= -eps * scale)
-
-
-def _dual_infeasible(d: Dense, mask, dx, eps):
-    """Unboundedness certificate on the primal step dx: P dx ≈ 0, qᵀdx < 0, A dx ≈ 0, J dx ≳ 0."""
-    scale = kkt.inf_norm(dx)
-    Jdx = mask * kkt.J_apply(dx, mm(d.C, dx))
-    ok = (kkt.inf_norm(mm(d.P, dx)) <= eps * scale) & (jnp.dot(d.q, dx) <= -eps * scale)
-    ok &= kkt.inf_norm(mm(d.A, dx)) <= eps * scale
-    if Jdx.size:
-        ok &= jnp.min(Jdx) >= -eps * scale
-    return (scale > 0) & ok

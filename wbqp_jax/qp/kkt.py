@@ -362,6 +362,33 @@ def solve_refined(L, K_apply, A, delta, delta_target, r1, r2, steps):
     return dx, dy
 
 
+# ----------------------------------------------------------------------------------------------
+# Infeasibility certificates.
+
+
+def primal_infeasible(d: Dense, mask, h, dy, dz, eps):
+    """Farkas certificate on the dual step (dy, dz ≥ 0): Aᵀdy − Jᵀdz ≈ 0 and bᵀdy − hᵀdz < 0.
+
+    If x satisfied Ax = b, Jx ≥ h then bᵀdy = xᵀJᵀdz ≥ hᵀdz, so a (dy, dz) meeting both conditions
+    proves that no x does (cf. OSQP §3.4, here for one-sided groups).
+    """
+    scale = jnp.maximum(inf_norm(dy), inf_norm(dz))
+    res = inf_norm(mm(d.A.T, dy) - JT_apply(d, dz))
+    supp = jnp.dot(d.b, dy) - jnp.dot(h, mask * dz)
+    return (scale > 0) & (res <= eps * scale) & (supp <= -eps * scale)
+
+
+def dual_infeasible(d: Dense, mask, dx, eps):
+    """Unboundedness certificate on the primal step dx: P dx ≈ 0, qᵀdx < 0, A dx ≈ 0, J dx ≳ 0."""
+    scale = inf_norm(dx)
+    Jdx = mask * J_apply(dx, mm(d.C, dx))
+    ok = (inf_norm(mm(d.P, dx)) <= eps * scale) & (jnp.dot(d.q, dx) <= -eps * scale)
+    ok &= inf_norm(mm(d.A, dx)) <= eps * scale
+    if Jdx.size:
+        ok &= jnp.min(Jdx) >= -eps * scale
+    return (scale > 0) & ok
+
+
 def solve_equilibrated(M, r, n_pos, refine=3, eps=1e-11, passes=6):
     """Solve the square system M y = r robustly: Ruiz equilibration, a regularized LU, refinement.
 

@@ -7,7 +7,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from wbqp_jax.qp import diff as diff_mod, interior_point, kkt
+from wbqp_jax.qp import admm, diff as diff_mod, interior_point, kkt
 from wbqp_jax.qp.kkt import Dense
 from wbqp_jax.qp.problem import QP, Solution
 from wbqp_jax.qp.solvers import ADMM, Implicit, InteriorPoint, Relaxed
@@ -63,8 +63,6 @@ def _check_warm(ws: Solution, d: Dense) -> Solution:
 def _run(solver, d: Dense, warm):
     if isinstance(solver, InteriorPoint):
         return interior_point.solve(solver, d, warm)
-    from wbqp_jax.qp import admm  # noqa: PLC0415
-
     return admm.solve(solver, d, warm)
 
 

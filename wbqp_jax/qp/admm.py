@@ -1,0 +1,212 @@
+"""OSQP-style ADMM (Stellato, Banjac, Goulart, Bemporad, Boyd 2020), batched by `vmap`.
+
+Problem: ``min ½xᵀPx + qᵀx  s.t.  l̃ ≤ Ãx ≤ ũ`` with the stacked rows Ã = [A; C; I],
+l̃ = [b; l; lb], ũ = [b; u; ub]. The identity rows are never formed: they enter the step matrix as a
+diagonal. Each iteration (OSQP Alg. 1, in the reduced form of its §3.1)::
+
+    (P + σI + Ãᵀ R Ã) x̃ = σ x_k − q + Ãᵀ (R z_k − y_k),   z̃ = Ã x̃            (lines 3–4)
+    x_{k+1} = α x̃ + (1 − α) x_k                                               (line 5)
+    z_{k+1} = Π_[l̃,ũ](α z̃ + (1 − α) z_k + R⁻¹ y_k)                            (line 6)
+    y_{k+1} = y_k + R (α z̃ + (1 − α) z_k − z_{k+1})                            (line 7)
+
+with R = diag(ρ_i): ρ on inequality rows, 1e3 ρ on equality rows (l̃ = ũ), 1e-6 on free rows.
+The problem is Ruiz-equilibrated first (OSQP §5.1; box rows stay identity by scaling them with the
+inverse column scaling); residuals and status are always evaluated on the original problem.
+
+Iterations run in blocks of `check_every` that share one Cholesky factor; after each block the
+termination test, OSQP's infeasibility certificates on (δx, δy) over the block, and (if
+`adaptive_rho`) the ρ update ρ ← ρ √(r̂_prim / r̂_dual) (OSQP §5.2, scaled residuals) run, and the next
+block refactors. Converged lanes are frozen by the per-lane `while_loop` predicate under `vmap`.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wbqp_jax._pytree import pytree_dataclass
+from wbqp_jax.qp import kkt
+from wbqp_jax.qp.kkt import Dense, mm
+from wbqp_jax.qp.problem import Solution, Status
+from wbqp_jax.qp.solvers import ADMM, _default_tol
+
+RHO_MIN, RHO_MAX, RHO_EQ_SCALE = 1e-6, 1e6, 1e3
+
+
+@pytree_dataclass
+class Scaling:
+    D: jax.Array      # (n,) variable scaling: x = D x̂
+    E_eq: jax.Array   # (m_eq,)
+    E_in: jax.Array   # (m_in,)
+    c: jax.Array      # cost scaling
+
+
+def ruiz(d: Dense, iters: int = 10):
+    """Modified Ruiz equilibration of [P Ãᵀ; Ã 0] (OSQP §5.1). Returns (scaled Dense, Scaling)."""
+    dtype = d.q.dtype
+    D = jnp.ones(d.n, dtype)
+    E_eq = jnp.ones(d.m_eq, dtype)
+    E_in = jnp.ones(d.m_in, dtype)
+    P, A, C = d.P, d.A, d.C
+
+    def colmax(M):
+        return jnp.max(jnp.abs(M), axis=0) if M.shape[0] else jnp.zeros(M.shape[1], dtype)
+
+    def rowmax(M):
+        return jnp.max(jnp.abs(M), axis=1) if M.shape[1] else jnp.zeros(M.shape[0], dtype)
+
+    def safe(v):
+        # rows/columns that are all zero are left unscaled
+        v = jnp.where(v < 1e-4, 1.0, v)
+        return 1.0 / jnp.sqrt(jnp.minimum(v, 1e4))
+
+    for _ in range(iters):
+        # the box rows are identity in the scaled variables, so they do not enter the column norms
+        dcol = safe(jnp.maximum(jnp.maximum(colmax(P), colmax(A)), colmax(C)))
+        deq = safe(rowmax(A))
+        din = safe(rowmax(C))
+        P = dcol[:, None] * P * dcol[None, :]
+        A = deq[:, None] * A * dcol[None, :]
+        C = din[:, None] * C * dcol[None, :]
+        D, E_eq, E_in = D * dcol, E_eq * deq, E_in * din
+    q = D * d.q
+    cost = jnp.maximum(jnp.mean(colmax(P)) if d.n else 1.0, kkt.inf_norm(q))
+    c = 1.0 / jnp.clip(jnp.where(cost < 1e-4, 1.0, cost), 1e-4, 1e4)
+    scaled = Dense(
+        P=c * P, q=c * q, A=A, b=E_eq * d.b, C=C, l=E_in * d.l, u=E_in * d.u,
+        lb=d.lb / D, ub=d.ub / D,
+    )
+    return scaled, Scaling(D=D, E_eq=E_eq, E_in=E_in, c=c)
+
+
+@pytree_dataclass
+class ADMMState:
+    x: jax.Array      # scaled
+    z: jax.Array      # scaled stacked row values [A x; C x; x]
+    y: jax.Array      # scaled stacked duals
+    rho: jax.Array
+    k: jax.Array
+    status: jax.Array
+    done: jax.Array
+
+
+def solve(cfg: ADMM, d: Dense, warm: Solution | None):
+    """Run ADMM on the canonical problem. Returns (Solution, s, z_groups) like the interior point."""
+    dtype = d.q.dtype
+    tol, rtol = _default_tol(dtype, cfg.tol, cfg.rtol)
+    is64 = np.dtype(dtype) == np.float64
+    eps_inf = cfg.infeasibility_tol if is64 else max(cfg.infeasibility_tol, 1e-4)
+    ok_inputs = kkt.finite_inputs(d)
+    d = kkt.sanitize(d)
+    ds, sc = ruiz(d)
+    n, me, mi = d.n, d.m_eq, d.m_in
+    lo = jnp.concatenate([ds.b, ds.l, ds.lb])
+    hi = jnp.concatenate([ds.b, ds.u, ds.ub])
+    is_eq = lo == hi
+    free = ~jnp.isfinite(lo) & ~jnp.isfinite(hi)
+    rho_scale = jnp.where(is_eq, RHO_EQ_SCALE, jnp.where(free, RHO_MIN, 1.0)).astype(dtype)
+    eye = jnp.eye(n, dtype=dtype)
+    sigma = jnp.asarray(cfg.sigma, dtype)
+    alpha = jnp.asarray(cfg.alpha, dtype)
+
+    def At(x):
+        return jnp.concatenate([mm(ds.A, x), mm(ds.C, x), x])
+
+    def AtT(v):
+        return mm(ds.A.T, v[:me]) + mm(ds.C.T, v[me:me + mi]) + v[me + mi:]
+
+    def factor(rho):
+        Rv = rho * rho_scale
+        K = ds.P + sigma * eye + mm(ds.A.T * Rv[None, :me], ds.A) + mm(ds.C.T * Rv[None, me:me + mi], ds.C)
+        return kkt.chol_factor(K + jnp.diag(Rv[me + mi:]))
+
+    def unscale(x, y):
+        xu = sc.D * x
+        yu = y[:me] * sc.E_eq / sc.c
+        zu = y[me:me + mi] * sc.E_in / sc.c
+        zb = y[me + mi:] / (sc.D * sc.c)
+        return xu, yu, zu, zb
+
+    def iterate(L, rho, x, z, y):
+        Rv = rho * rho_scale
+        xt = kkt.chol_solve(L, sigma * x - ds.q + AtT(Rv * z - y))
+        zt = At(xt)
+        x_new = alpha * xt + (1 - alpha) * x
+        zr = alpha * zt + (1 - alpha) * z
+        z_new = jnp.clip(zr + y / Rv, lo, hi)
+        y_new = y + Rv * (zr - z_new)
+        return x_new, z_new, y_new
+
+    # --- start ---------------------------------------------------------------------------------
+    if warm is None:
+        x0 = jnp.zeros(n, dtype)
+        y0 = jnp.zeros(me + mi + n, dtype)
+    else:
+        x0 = jnp.nan_to_num(warm.x).astype(dtype) / sc.D
+        y0 = jnp.concatenate([
+            jnp.nan_to_num(warm.y).astype(dtype) * sc.c / sc.E_eq,
+            jnp.nan_to_num(warm.z).astype(dtype) * sc.c / sc.E_in,
+            jnp.nan_to_num(warm.z_box).astype(dtype) * sc.c * sc.D,
+        ])
+    z0 = jnp.clip(At(x0), lo, hi)
+    r0 = kkt.residuals(d, *unscale(x0, y0))
+    conv0 = kkt.converged(r0, tol, rtol) & (warm is not None)
+    state = ADMMState(
+        x=x0, z=z0, y=y0, rho=jnp.asarray(cfg.rho, dtype), k=jnp.zeros((), jnp.int32),
+        status=jnp.where(ok_inputs, jnp.where(conv0, Status.SOLVED, Status.MAX_ITER), Status.NUMERICAL_ERROR).astype(jnp.int32),
+        done=~ok_inputs | conv0,
+    )
+    bnd = kkt.bounds(d)
+    n_blocks = max(1, -(-cfg.max_iter // cfg.check_every))
+
+    def block(st):
+        L = factor(st.rho)
+        x, z, y = jax.lax.fori_loop(
+            0, cfg.check_every, lambda _, c: iterate(L, st.rho, *c), (st.x, st.z, st.y))
+        finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(z))
+        xu, yu, zu, zbu = unscale(x, y)
+        r = kkt.residuals(d, xu, yu, zu, zbu)
+        conv = kkt.converged(r, tol, rtol)
+        # OSQP §3.4 certificates on the change over the block, in the original units.
+        dxu, dyu, dzu, dzbu = unscale(x - st.x, y - st.y)
+        pinf = kkt.primal_infeasible(d, bnd.mask, bnd.h, dyu, bnd.mask * kkt.group_duals(d, dzu, dzbu), eps_inf)
+        pinf &= ~(r.primal <= tol + rtol * r.primal_scale)
+        dinf = kkt.dual_infeasible(d, bnd.mask, dxu, eps_inf) & ~(r.dual <= tol + rtol * r.dual_scale)
+        status = jnp.select(
+            [~finite, conv, pinf, dinf],
+            [Status.NUMERICAL_ERROR, Status.SOLVED, Status.PRIMAL_INFEASIBLE, Status.DUAL_INFEASIBLE],
+            Status.MAX_ITER,
+        ).astype(jnp.int32)
+        rho = st.rho
+        if cfg.adaptive_rho:
+            # OSQP §5.2: balance the scaled primal and dual residuals.
+            Ax = At(x)
+            rp = kkt.inf_norm(Ax - z) / jnp.maximum(jnp.maximum(kkt.inf_norm(Ax), kkt.inf_norm(z)), 1e-10)
+            Aty = AtT(y)
+            rd = kkt.inf_norm(mm(ds.P, x) + ds.q + Aty) / jnp.maximum(
+                jnp.maximum(jnp.maximum(kkt.inf_norm(mm(ds.P, x)), kkt.inf_norm(Aty)), kkt.inf_norm(ds.q)), 1e-10)
+            rho = jnp.clip(st.rho * jnp.sqrt(rp / jnp.maximum(rd, 1e-10)), RHO_MIN, RHO_MAX)
+            rho = jnp.where(jnp.isfinite(rho), rho, st.rho)
+        new = ADMMState(x=x, z=z, y=y, rho=rho, k=st.k + cfg.check_every, status=status,
+                        done=~finite | conv | pinf | dinf)
+        keep = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), new, st)
+        return keep.replace(k=new.k, status=status, done=new.done)
+
+    if cfg.fixed_iterations:
+        # Constant cost (RL loops): exactly n_blocks blocks, the last block's verdict is the status.
+        def fixed_body(_, st):
+            nxt = block(st)
+            # a lane that already failed numerically keeps its last finite iterate
+            return jax.tree_util.tree_map(lambda a, b: jnp.where(st.status == Status.NUMERICAL_ERROR, b, a), nxt, st)
+
+        st = jax.lax.fori_loop(0, n_blocks, fixed_body, state)
+    else:
+        st = jax.lax.while_loop(lambda st: ~st.done & (st.k < cfg.max_iter), block, state)
+
+    x, y, z, z_box = unscale(st.x, st.y)
+    x = jnp.where(ok_inputs, x, 0.0)
+    zg = bnd.mask * kkt.group_duals(d, z, z_box)
+    s = jnp.where(bnd.mask > 0, jnp.maximum(bnd.mask * (kkt.J_apply(x, mm(d.C, x)) - bnd.h), 0.0), 1.0)
+    sol = kkt.solution_from(d, x, y, zg, st.status, st.k)
+    return sol, s, zg
