@@ -213,3 +213,67 @@ def reference_solve(qp, solver: str = "clarabel", tol: float = 1e-10) -> np.ndar
     if str(sol.status) not in ("Solved", "AlmostSolved"):
         raise RuntimeError(f"Clarabel: {sol.status}")
     return np.array(sol.x)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The 4-level humanoid cascade on the library's own MJX terms and tasks
+# ----------------------------------------------------------------------------------------------------------
+
+
+def humanoid_cascade_setup(dtype=np.float64):
+    """`(robot, tasks, levels)`: the embedded humanoid and the 4-level stack of the benchmark —
+    0 contacts (both feet), 1 COM + centroidal angular momentum, 2 pelvis orientation + swing foot
+    (the right foot; weight 0 while it is in contact), 3 posture."""
+    from wbqp_jax import dynamics as dyn
+    from wbqp_jax import tasks as T
+    from wbqp_jax.robots import load_humanoid
+
+    robot = load_humanoid()
+    lf, rf = (T.FrameTask(dyn.frame(robot, n), name=f"contact_{side}") for n, side in zip(FEET, ("left", "right")))
+    tasks = dict(
+        contact_left=lf,
+        contact_right=rf,
+        com=T.ComTask(),
+        angular_momentum=T.AngularMomentumTask(),
+        pelvis=T.FrameOrientationTask(dyn.frame(robot, "pelvis"), name="pelvis"),
+        swing=T.FrameTask(dyn.frame(robot, "right_foot"), name="swing"),
+        posture=T.PostureTask.create(robot),
+    )
+    levels = (
+        (tasks["contact_left"], tasks["contact_right"]),
+        (tasks["com"], tasks["angular_momentum"]),
+        (tasks["pelvis"], tasks["swing"]),
+        (tasks["posture"],),
+    )
+    return robot, tasks, levels
+
+
+def humanoid_cascade_inputs(robot, tasks, qpos, qvel, active, offsets):
+    """`(terms, task_terms, weights)` at the state (qpos, qvel) for a contact state `active` (2,), with the
+    tasks' targets = hold-current-pose targets plus `offsets` (a dict name → extra feed-forward acc)."""
+    import jax
+    import jax.numpy as jnp
+    from mujoco import mjx
+
+    from wbqp_jax import dynamics as dyn
+
+    m = robot.m
+    d = mjx.make_data(m).replace(qpos=qpos, qvel=qvel)
+    d = dyn.forward_terms(m, d)
+    terms = dyn.whole_body_terms(robot, m, d, active)
+    out = {}
+    for name, task in tasks.items():
+        if name.startswith("contact"):
+            target = task.contact_target(qpos.dtype)
+        else:
+            target = task.hold_target(robot, m, d, kp=20.0, kd=5.0)
+        if name in offsets:
+            field = {"posture": "qdd", "angular_momentum": "rate", "pelvis": "alpha"}.get(name, "acc")
+            target = target.replace(**{field: getattr(target, field) + offsets[name]})
+        out[name] = task.evaluate(robot, m, d, target)
+    weights = {
+        "contact_left": active[0],
+        "contact_right": active[1],
+        "swing": 1.0 - active[1],
+    }
+    return terms, out, weights

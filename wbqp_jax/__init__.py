@@ -15,10 +15,14 @@ from wbqp_jax.tasks import (
     PostureTask,
     TaskTerms,
 )
+from wbqp_jax.formulation import Layout, Pinning, Regularization
+from wbqp_jax.hierarchy import Formulation, HierarchySolution, Stack, solve_hierarchy, solve_weighted
 
 __all__ = [
     "BoxCorners", "Robot", "Support", "load_humanoid", "load_robot",
     "WholeBodyTerms", "forward_terms", "whole_body_terms",
     "TaskTerms", "ComTask", "AngularMomentumTask", "FramePositionTask", "FrameOrientationTask", "FrameTask",
     "PostureTask",
+    "Layout", "Pinning", "Regularization",
+    "Formulation", "HierarchySolution", "Stack", "solve_hierarchy", "solve_weighted",
     "QP", "Solution", "Status", "solve_qp", "InteriorPoint", "ADMM", "Implicit", "Relaxed"]

@@ -61,6 +61,7 @@ __all__ = [
     "recover",
     "contact_force_map",
     "residuals",
+    "scale_rows",
 ]
 
 
@@ -636,3 +637,26 @@ def residuals(layout: Layout, terms: Any, v: Variables) -> tuple[jax.Array, jax.
     V = _pyramid(terms, L)
     wrench = v.F_s - jnp.einsum("ijab,ibf,ijf->ia", terms.X, V, v.lam)
     return dyn, wrench
+
+
+def scale_rows(qp: QP) -> QP:
+    """The same problem with every row of `A` and `C` divided by its infinity norm (bounds with it).
+
+    An exact reformulation (same minimizer `x`; duals scale by the row norms) that equilibrates the level
+    QP: dynamics rows carry masses (~10¹–10²) and λ-columns, task and pin rows are O(1). Interior-point
+    steps on the unscaled rows lose accuracy in `AᵀA/δ`. Note that a solver's primal tolerance then
+    applies to the scaled rows (a floating-base row residual is ≤ tol · ‖row‖∞ in newtons).
+    """
+
+    def norms(M):
+        n = jnp.max(jnp.abs(M), axis=1)
+        return jnp.where(n > 0, n, 1.0)
+
+    out = {}
+    if qp.A is not None and qp.A.shape[0] > 0:
+        s = norms(qp.A)
+        out.update(A=qp.A / s[:, None], b=qp.b / s)
+    if qp.C is not None and qp.C.shape[0] > 0:
+        s = norms(qp.C)
+        out.update(C=qp.C / s[:, None], l=qp.l / s, u=qp.u / s)
+    return qp.replace(**out)

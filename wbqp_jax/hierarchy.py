@@ -1,0 +1,518 @@
+"""The strict-priority hierarchy: K level QPs solved in priority order (DESIGN.md §1, "The hierarchy").
+
+Level k (k = 0 … K−1, 0 the highest) solves the level QP of `wbqp_jax.formulation`::
+
+    min  ½ Σ_{r ∈ level k} w_r (J_r qdd − b_r)²  +  ½ ρ_k (tau, qdd, λ regularization)
+    s.t. dynamics, contact wrenches, torque and friction bounds,
+         |J_r qdd − b*_r| ≤ ε   for every row r of every higher level c < k,
+
+where `b*_r = J_r qdd*_c` is the acceleration **achieved** at level c (not the one requested).
+
+Pinning tolerance. Pins are two-sided bands (`Pinning.BAND`, general rows `l ≤ C x ≤ u`) of half-width
+`Stack.pin_tol` (ε, task units: m/s², rad/s²), not equalities: a higher level's solution satisfies the
+dynamics and bounds only to the solver tolerance, and stacked pins of several levels are often linearly
+dependent (a redundant equality makes an interior point's KKT system singular and an inconsistent one makes
+the level infeasible). A band of width ε > solver tolerance always contains the higher level's own solution,
+so no level becomes infeasible through round-off, and redundant band rows are harmless. The achieved
+acceleration of a higher level moves by at most ε at any lower level (each pin keeps its own level's `b*`,
+so the drift does not accumulate). A generic lower-level objective presses against the band, so the band is
+active and acts as an equality for the derivatives as well (d(J_c qdd)/d b*_c = I). `Pinning.EQUALITY`
+gives the seed's exact equality rows instead.
+
+Regularization. Every level adds `Stack.reg` (small, keeps each level strictly convex so that the solution
+and its implicit derivative are defined); the last level adds `Stack.reg_final` on top, which makes the final
+`tau, qdd, F_s, λ` unique (minimum weighted norm among the lexicographic optima).
+
+Work reuse. All K level QPs are built with identical shapes (every task row of the stack appears in every
+level: as objective rows with weight 0 outside its level, as pin rows released with ±inf bounds until its
+level is solved), so the levels run in one `lax.scan` (one compiled solver, not K) and each level is warm
+started from the previous level's primal-dual solution (`Stack.warm_start`).
+
+Failure. A level is accepted when its solve returns finite `x` and status `SOLVED` (or `MAX_ITER` with primal
+residual ≤ ε, i.e. a feasible, possibly suboptimal point). Otherwise the level is flagged (`fallback`) and
+**the previous level's solution is kept** and this level's rows are not pinned; before level 0 the previous
+solution is the zero-torque, contact-free point `tau = 0, λ = 0, qdd = H⁻¹(−bias)` (dynamically consistent).
+A level whose tasks cannot be met still returns its least-squares best; `met` flags levels whose weighted
+task error exceeds `Stack.task_tol`. Non-finite inputs give zero `tau, qdd, F_s, λ` with status
+`NUMERICAL_ERROR`, never NaN.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wbqp_jax._pytree import pytree_dataclass
+from wbqp_jax.formulation import (
+    Layout,
+    Objective,
+    Pinning,
+    Pins,
+    Regularization,
+    Variables,
+    full_level_qp,
+    full_variables,
+    recover,
+    reduce_terms,
+    reduced_level_qp,
+    residuals,
+    scale_rows,
+)
+from wbqp_jax.qp.problem import QP, Solution, Status
+from wbqp_jax.qp.solve import solve_qp
+from wbqp_jax.qp.solvers import ADMM, InteriorPoint
+
+__all__ = [
+    "Formulation",
+    "Stack",
+    "HierarchySolution",
+    "solve_hierarchy",
+    "solve_weighted",
+    "level_problem",
+    "level_variables",
+]
+
+
+class Formulation(enum.Enum):
+    """Which encoding of the level QP is solved (both give the same `tau, qdd, F_s, λ`)."""
+
+    REDUCED = "reduced"
+    """x = (qdd, λ): N_J + 6 + N_S N_P N_F variables (68 nominally). The default: smaller, faster."""
+    FULL = "full"
+    """x = (tau, qdd, F_s, λ) in the seed's order (110 nominally)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Stack:
+    """A static priority stack: `levels[k]` is a tuple of task names (or task specs with a `name`).
+
+    Attributes:
+      levels: K ≥ 1 levels, highest priority first; every name appears once.
+      pin_tol: ε, the half-width of the band that pins higher levels' achieved accelerations (task units).
+        Must exceed the solver's primal tolerance (1e-8 float64, 1e-4 float32 by default).
+      reg: regularization added at every level.
+      reg_final: added at the last level only (makes the final solution unique).
+      solver: `InteriorPoint(...)` or `ADMM(...)` settings for every level.
+      formulation: `Formulation.REDUCED` (default) or `Formulation.FULL`.
+      pinning: `Pinning.BAND` (default) or `Pinning.EQUALITY`.
+      warm_start: warm start level k from level k−1's solution.
+      task_tol: a level whose weighted RMS task error exceeds this is reported as not `met`.
+    """
+
+    levels: tuple[tuple[Any, ...], ...]
+    pin_tol: float = 1e-5
+    reg: Regularization = Regularization(tau=1e-5, qdd=1e-5, lam=1e-5)
+    reg_final: Regularization = Regularization(tau=1e-4, qdd=1e-4, lam=1e-4)
+    solver: InteriorPoint | ADMM = InteriorPoint()
+    formulation: Formulation = Formulation.REDUCED
+    pinning: Pinning = Pinning.BAND
+    warm_start: bool = True
+    task_tol: float = 1e-2
+
+    def __post_init__(self) -> None:
+        levels = tuple(tuple(level) if isinstance(level, (tuple, list)) else (level,) for level in self.levels)
+        object.__setattr__(self, "levels", levels)
+        if not levels or any(len(level) == 0 for level in levels):
+            raise ValueError(f"Stack needs at least one level and no empty level, got {levels!r}")
+        names = self.names
+        dup = sorted({n for n in names if names.count(n) > 1})
+        if dup:
+            raise ValueError(f"Stack: task names must be unique, repeated: {dup}")
+        if not self.pin_tol >= 0.0:
+            raise ValueError(f"Stack.pin_tol must be >= 0, got {self.pin_tol}")
+        if self.pinning is Pinning.BAND and self.pin_tol == 0.0:
+            raise ValueError("Stack: Pinning.BAND needs pin_tol > 0 (use Pinning.EQUALITY for exact pins)")
+        if not isinstance(self.solver, (InteriorPoint, ADMM)):
+            raise TypeError(f"Stack.solver must be InteriorPoint(...) or ADMM(...), got {self.solver!r}")
+
+    @property
+    def names(self) -> list[str]:
+        return [_task_name(t) for level in self.levels for t in level]
+
+    @property
+    def n_levels(self) -> int:
+        return len(self.levels)
+
+
+@pytree_dataclass
+class HierarchySolution:
+    """The result of `solve_hierarchy` / `solve_weighted` (all arrays; per-level fields have a leading K).
+
+    tau (N_J,), qdd (nv,), F_s (N_S, 6), lam (N_S, N_P, N_F): the final, physically consistent solution.
+    achieved: tuple of K arrays, `J_k qdd` of each level's stacked tasks at the final solution.
+    pinned: tuple of K arrays, `b*_k = J_k qdd*_k` at level k's own solution (what lower levels pin).
+    task_error (K,): weighted RMS task error `sqrt(Σ w (J qdd_k − b)² / Σ w)` at level k's own solution.
+    met (K,): task_error ≤ task_tol.   fallback (K,): the level's solve was rejected (see module doc).
+    status, iterations, primal_residual, dual_residual (K,): the level solves' own reports.
+    dynamics_residual: ‖H qdd + bias − Sᵀ tau − Σ J_siᵀ F_si‖∞ of the final solution.
+    """
+
+    tau: jax.Array
+    qdd: jax.Array
+    F_s: jax.Array
+    lam: jax.Array
+    achieved: tuple[jax.Array, ...]
+    pinned: tuple[jax.Array, ...]
+    task_error: jax.Array
+    met: jax.Array
+    fallback: jax.Array
+    status: jax.Array
+    iterations: jax.Array
+    primal_residual: jax.Array
+    dual_residual: jax.Array
+    dynamics_residual: jax.Array
+
+    @property
+    def ok(self) -> jax.Array:
+        """Every level solved (no fallback)."""
+        return ~jnp.any(self.fallback, axis=-1)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Gathering task terms
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _task_name(t: Any) -> str:
+    if isinstance(t, str):
+        return t
+    name = getattr(t, "name", None)
+    if not isinstance(name, str):
+        raise TypeError(f"a Stack level entry must be a task name (str) or a task spec with a `name`, got {t!r}")
+    return name
+
+
+def _gather(stack: Stack, tasks: Any, weights: Mapping[str, Any] | None, n_v: int):
+    """Stack every task row: `(J (M, nv), b (M,), w (M,), row_level (M,) static, sizes per level)`."""
+    names = stack.names
+    if isinstance(tasks, Mapping):
+        missing = [n for n in names if n not in tasks]
+        if missing:
+            raise KeyError(f"solve_hierarchy: no TaskTerms for {missing}; given: {sorted(tasks)}")
+        flat = [tasks[n] for n in names]
+    else:
+        if not isinstance(tasks, Sequence) or len(tasks) != stack.n_levels:
+            raise ValueError(
+                f"tasks must be a mapping name → TaskTerms or a tuple of {stack.n_levels} per-level tuples"
+            )
+        flat = []
+        for k, (level, given) in enumerate(zip(stack.levels, tasks)):
+            given = tuple(given) if isinstance(given, (tuple, list)) else (given,)
+            if len(given) != len(level):
+                raise ValueError(f"tasks[{k}] has {len(given)} TaskTerms, Stack level {k} has {len(level)} tasks")
+            flat.extend(given)
+    if weights is not None:
+        unknown = sorted(set(weights) - set(names))
+        if unknown:
+            raise KeyError(f"weights for unknown tasks {unknown}; stack tasks: {names}")
+    Js, bs, ws, row_level, sizes = [], [], [], [], [0] * stack.n_levels
+    i = 0
+    for k, level in enumerate(stack.levels):
+        for _ in level:
+            t, name = flat[i], names[i]
+            i += 1
+            J, b = jnp.asarray(t.J), jnp.asarray(t.b)
+            if J.ndim != 2 or J.shape[1] != n_v or b.shape != J.shape[:1]:
+                raise ValueError(f"task {name!r}: J must be (m, {n_v}) and b (m,), got J {J.shape}, b {b.shape}")
+            m = J.shape[0]
+            w = jnp.ones((m,), J.dtype) if weights is None or name not in weights else weights[name]
+            w = jnp.broadcast_to(jnp.asarray(w, J.dtype), (m,))
+            Js.append(J)
+            bs.append(b)
+            ws.append(w)
+            row_level += [k] * m
+            sizes[k] += m
+    return jnp.concatenate(Js), jnp.concatenate(bs), jnp.concatenate(ws), np.asarray(row_level), tuple(sizes)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The cascade
+# ----------------------------------------------------------------------------------------------------------
+
+
+@pytree_dataclass
+class _Carry:
+    sol: Solution  # previous level's solution (warm start and fallback)
+    b_star: jax.Array  # (M,) achieved accelerations of the rows pinned so far
+    pinned: jax.Array  # (M,) bool: row is pinned
+
+
+def _free_fall(layout: Layout, terms: Any, formulation: Formulation) -> jax.Array:
+    """The fallback point before level 0: tau = 0, λ = 0, F_s = 0, qdd = H⁻¹(−bias)."""
+    qdd = jax.scipy.linalg.cho_solve(jax.scipy.linalg.cho_factor(terms.H), -terms.bias)
+    if formulation is Formulation.REDUCED:
+        return jnp.concatenate([qdd, jnp.zeros((layout.n_lam,), qdd.dtype)])
+    return jnp.concatenate([jnp.zeros((layout.n_j,), qdd.dtype), qdd, jnp.zeros((layout.n_F + layout.n_lam,), qdd.dtype)])
+
+
+def _level_qp(stack, layout, terms, rterms, objective, pins, reg):
+    if stack.formulation is Formulation.REDUCED:
+        return reduced_level_qp(layout, rterms, objective, pins, reg, stack.pinning)
+    return full_level_qp(layout, terms, objective, pins, reg, stack.pinning)
+
+
+def _variables(stack, layout, rterms, x) -> Variables:
+    if stack.formulation is Formulation.REDUCED:
+        return recover(layout, rterms, x)
+    return full_variables(layout, x)
+
+
+def _add_reg(a: Regularization, b: Regularization) -> Regularization:
+    return Regularization(tau=a.tau + b.tau, qdd=a.qdd + b.qdd, lam=a.lam + b.lam)
+
+
+def _accept(sol: Solution, pin_tol: float) -> jax.Array:
+    finite = jnp.all(jnp.isfinite(sol.x))
+    usable = (sol.status == Status.SOLVED) | ((sol.status == Status.MAX_ITER) & (sol.primal_residual <= pin_tol))
+    return finite & usable
+
+
+def _select(pred: jax.Array, a: Any, b: Any) -> Any:
+    return jax.tree_util.tree_map(lambda u, v: jnp.where(pred, u, v), a, b)
+
+
+def _zero_solution(qp, x: jax.Array) -> Solution:
+    m_eq = 0 if qp.A is None else qp.A.shape[0]
+    m_in = 0 if qp.C is None else qp.C.shape[0]
+    z = jnp.zeros((), x.dtype)
+    return Solution(
+        x=x,
+        y=jnp.zeros((m_eq,), x.dtype),
+        z=jnp.zeros((m_in,), x.dtype),
+        z_box=jnp.zeros_like(x),
+        status=jnp.asarray(Status.SOLVED, jnp.int32),
+        iterations=jnp.zeros((), jnp.int32),
+        primal_residual=z,
+        dual_residual=z,
+        gap=z,
+    )
+
+
+def _reg_terms(stack: Stack, layout: Layout, rterms: Any, reg_w: jax.Array, dtype) -> tuple[jax.Array, jax.Array]:
+    """`(P, q)` of `½(ρ_τ‖tau‖² + ρ_q‖qdd‖² + ρ_λ‖λ‖²)` with traced weights `reg_w = (ρ_τ, ρ_q, ρ_λ)`."""
+    L = layout
+    if stack.formulation is Formulation.REDUCED:
+        d = jnp.concatenate([jnp.full((L.n_v,), reg_w[1], dtype), jnp.full((L.n_lam,), reg_w[2], dtype)])
+        M = jnp.concatenate([rterms.M_q, rterms.M_lam], axis=1)
+        return jnp.diag(d) + reg_w[0] * (M.T @ M), reg_w[0] * (M.T @ rterms.t0)
+    d = jnp.concatenate(
+        [
+            jnp.full((L.n_j,), reg_w[0], dtype),
+            jnp.full((L.n_v,), reg_w[1], dtype),
+            jnp.zeros((L.n_F,), dtype),
+            jnp.full((L.n_lam,), reg_w[2], dtype),
+        ]
+    )
+    return jnp.diag(d), jnp.zeros((L.n_var,), dtype)
+
+
+def solve_hierarchy(
+    stack: Stack,
+    terms: Any,
+    tasks: Any,
+    weights: Mapping[str, Any] | None = None,
+    layout: Layout | None = None,
+) -> HierarchySolution:
+    """Solve the strict-priority stack for one robot state (jit / vmap / grad friendly).
+
+    Args:
+      stack: the static `Stack`.
+      terms: `WholeBodyTerms` of the state (H, bias, S, J_s, X, V, active, tau_min, tau_max).
+      tasks: a mapping task name → `TaskTerms(J (m, nv), b (m,))`, or a tuple with one tuple of TaskTerms
+        per level in the stack's order.
+      weights: optional mapping task name → row weight (scalar or (m,), traced, ≥ 0) inside its level;
+        weight 0 removes a row and releases its pin (e.g. the contact task of a support in flight).
+      layout: the static `Layout`; default `Layout.from_terms(terms)` (free joint first under jit).
+
+    Returns:
+      `HierarchySolution`. Differentiable in reverse mode with respect to every array of `terms`, `tasks`
+      and `weights`, including the paths through the pinned `b*` of higher levels.
+    """
+    p = _prepare(stack, terms, tasks, weights, layout)
+    layout, J, b, w, rterms, dtype = p.layout, p.J, p.b, p.w, p.rterms, p.dtype
+    K, M = stack.n_levels, J.shape[0]
+    build, level_rows, reg_arr = p.build, p.level_rows, p.reg_arr
+
+    def level(carry: _Carry, inputs, warm: bool):
+        rows, reg_w = inputs
+        qp = build(rows, carry.pinned, carry.b_star, reg_w)
+        sol = solve_qp(qp, solver=stack.solver, warm_start=carry.sol if warm else None)
+        ok = _accept(sol, stack.pin_tol)
+        # A rejected level keeps the previous solution (x and duals) and pins nothing new.
+        kept = _select(ok, sol.replace(x=jnp.nan_to_num(sol.x)), carry.sol)
+        achieved = J @ _variables(stack, layout, rterms, kept.x).qdd
+        new_rows = (rows > 0) & (w > 0) & ok
+        r = achieved - b
+        task_error = jnp.sqrt(jnp.sum(rows * w * r * r) / jnp.maximum(jnp.sum(rows * w), jnp.finfo(dtype).tiny))
+        out = dict(
+            status=sol.status,
+            iterations=sol.iterations,
+            primal_residual=sol.primal_residual,
+            dual_residual=sol.dual_residual,
+            fallback=~ok,
+            task_error=task_error,
+            b_star=jnp.where(rows > 0, achieved, 0.0),
+        )
+        carry = _Carry(sol=kept, b_star=jnp.where(new_rows, achieved, carry.b_star), pinned=carry.pinned | new_rows)
+        return carry, out
+
+    # Level 0 is solved cold (nothing to reuse yet); its "previous solution" is the free-fall fallback.
+    qp0 = build(level_rows[0], jnp.zeros((M,), bool), jnp.zeros((M,), dtype), reg_arr[0])
+    carry = _Carry(
+        sol=_zero_solution(qp0, _free_fall(layout, terms, stack.formulation)),
+        b_star=jnp.zeros((M,), dtype),
+        pinned=jnp.zeros((M,), bool),
+    )
+    carry, out0 = level(carry, (level_rows[0], reg_arr[0]), warm=False)
+    outs = jax.tree_util.tree_map(lambda a: a[None], out0)
+    if K > 1:
+        carry, rest = jax.lax.scan(
+            lambda c, xs: level(c, xs, warm=stack.warm_start), carry, (level_rows[1:], reg_arr[1:])
+        )
+        outs = jax.tree_util.tree_map(lambda a, r: jnp.concatenate([a, r]), outs, rest)
+    return _finish(stack, layout, terms, rterms, carry.sol.x, J, p.row_level, p.sizes, outs)
+
+
+@dataclasses.dataclass(frozen=True)
+class _Prepared:
+    layout: Layout
+    J: jax.Array
+    b: jax.Array
+    w: jax.Array
+    row_level: np.ndarray
+    sizes: tuple[int, ...]
+    rterms: Any
+    dtype: Any
+    level_rows: jax.Array  # (K, M) 1 on the objective rows of level k
+    reg_arr: jax.Array  # (K, 3) (ρ_τ, ρ_q, ρ_λ) of level k
+    build: Any  # (rows, pinned, b_star, reg_w) -> QP
+
+
+def _prepare(stack, terms, tasks, weights, layout) -> _Prepared:
+    layout = Layout.from_terms(terms) if layout is None else layout
+    J, b, w, row_level, sizes = _gather(stack, tasks, weights, layout.n_v)
+    dtype = jnp.result_type(terms.H, J)
+    K = stack.n_levels
+    rterms = reduce_terms(layout, terms) if stack.formulation is Formulation.REDUCED else None
+    eps = jnp.asarray(stack.pin_tol, dtype)
+    # Per-level structure as constant arrays, so that levels 1..K-1 share one compiled solve in a scan:
+    # the objective rows of level k and its regularization weights (ρ_τ, ρ_q, ρ_λ).
+    level_rows = jnp.asarray(row_level[None, :] == np.arange(K)[:, None], dtype)
+    regs = [stack.reg] * (K - 1) + [_add_reg(stack.reg, stack.reg_final)]
+    reg_arr = jnp.asarray([[r.tau, r.qdd, r.lam] for r in regs], dtype)
+
+    def build(rows, pinned, b_star, reg_w):
+        pins = Pins(J=J, b=jnp.where(pinned, b_star, 0.0), tol=jnp.where(pinned, eps, jnp.inf))
+        qp = _level_qp(stack, layout, terms, rterms, Objective(J=J, b=b, w=rows * w), pins, Regularization())
+        P_reg, q_reg = _reg_terms(stack, layout, rterms, reg_w, dtype)
+        return scale_rows(qp.replace(P=qp.P + P_reg, q=qp.q + q_reg))
+
+    return _Prepared(layout, J, b, w, row_level, sizes, rterms, dtype, level_rows, reg_arr, build)
+
+
+def level_problem(
+    stack: Stack,
+    terms: Any,
+    tasks: Any,
+    k: int,
+    pinned: Sequence[jax.Array],
+    weights: Mapping[str, Any] | None = None,
+    layout: Layout | None = None,
+) -> QP:
+    """The QP that `solve_hierarchy` solves at level `k` (row-scaled, in `stack.formulation`'s variables),
+    given the achieved accelerations `pinned[c] = b*_c` of the higher levels c < k (e.g.
+    `HierarchySolution.pinned[:k]`). For independent re-solves (tests, CPU reference solvers)."""
+    p = _prepare(stack, terms, tasks, weights, layout)
+    if not 0 <= k < stack.n_levels or len(pinned) < k:
+        raise ValueError(f"level_problem: need 0 <= k < {stack.n_levels} and b* of the {k} higher levels")
+    M = p.J.shape[0]
+    b_star = jnp.concatenate([jnp.asarray(pinned[c], p.dtype) for c in range(k)] + [jnp.zeros((M - sum(p.sizes[:k]),), p.dtype)])
+    is_pinned = jnp.asarray(p.row_level < k) & (p.w > 0)
+    return p.build(p.level_rows[k], is_pinned, b_star, p.reg_arr[k])
+
+
+def level_variables(stack: Stack, terms: Any, x: jax.Array, layout: Layout | None = None) -> Variables:
+    """`tau, qdd, F_s, λ` of a solution `x` of `level_problem` (either formulation)."""
+    layout = Layout.from_terms(terms) if layout is None else layout
+    rterms = reduce_terms(layout, terms) if stack.formulation is Formulation.REDUCED else None
+    return _variables(stack, layout, rterms, x)
+
+
+def _finish(stack, layout, terms, rterms, x, J, row_level, sizes, outs) -> HierarchySolution:
+    v = _variables(stack, layout, rterms, x)
+    finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(v.tau))
+    # Non-finite inputs (NaN terms) can make even the fallback non-finite: return zeros, flagged.
+    v = jax.tree_util.tree_map(lambda a: jnp.where(finite, a, 0.0), v)
+    dyn, wrench = residuals(layout, terms, v)
+    dyn_res = jnp.maximum(jnp.max(jnp.abs(dyn)), jnp.max(jnp.abs(wrench), initial=0.0))
+    status = jnp.where(finite, outs["status"], jnp.int32(Status.NUMERICAL_ERROR)).astype(jnp.int32)
+    achieved_all = J @ v.qdd
+    offsets = np.concatenate([[0], np.cumsum(sizes)])
+    achieved = tuple(achieved_all[offsets[k] : offsets[k + 1]] for k in range(len(sizes)))
+    pinned = tuple(outs["b_star"][k, offsets[k] : offsets[k + 1]] for k in range(len(sizes)))
+    return HierarchySolution(
+        tau=v.tau,
+        qdd=v.qdd,
+        F_s=v.F_s,
+        lam=v.lam,
+        achieved=achieved,
+        pinned=pinned,
+        task_error=outs["task_error"],
+        met=outs["task_error"] <= stack.task_tol,
+        fallback=outs["fallback"] | ~finite,
+        status=status,
+        iterations=outs["iterations"],
+        primal_residual=outs["primal_residual"],
+        dual_residual=outs["dual_residual"],
+        dynamics_residual=jnp.where(finite, dyn_res, jnp.inf),
+    )
+
+
+def solve_weighted(
+    stack: Stack,
+    terms: Any,
+    tasks: Any,
+    level_weights: Sequence[float] | jax.Array | None = None,
+    weights: Mapping[str, Any] | None = None,
+    layout: Layout | None = None,
+) -> HierarchySolution:
+    """The weighted-sum alternative over the same tasks: **one** QP with every level in the objective,
+
+        min ½ Σ_k ω_k Σ_{r ∈ level k} w_r (J_r qdd − b_r)² + ½(reg + reg_final)   s.t. the same constraints,
+
+    `ω_k = level_weights[k]` (default `100^(K−1−k)`: 1e6, 1e4, 1e2, 1 for four levels). No pins, so
+    priorities leak: a lower level's target moves higher levels' achieved accelerations. Returns a
+    `HierarchySolution` whose per-level fields all report the single solve.
+    """
+    p = _prepare(stack, terms, tasks, weights, layout)
+    layout, J, b, w, row_level, sizes, rterms, dtype = p.layout, p.J, p.b, p.w, p.row_level, p.sizes, p.rterms, p.dtype
+    K = stack.n_levels
+    omega = jnp.asarray([100.0 ** (K - 1 - k) for k in range(K)] if level_weights is None else level_weights, dtype)
+    if omega.shape != (K,):
+        raise ValueError(f"level_weights must have {K} entries, got shape {omega.shape}")
+    reg = _add_reg(stack.reg, stack.reg_final)
+    qp = scale_rows(_level_qp(stack, layout, terms, rterms, Objective(J=J, b=b, w=omega[row_level] * w), None, reg))
+    sol = solve_qp(qp, solver=stack.solver)
+    ok = _accept(sol, stack.pin_tol)
+    x = jnp.where(ok, jnp.nan_to_num(sol.x), _free_fall(layout, terms, stack.formulation))
+    achieved = J @ _variables(stack, layout, rterms, x).qdd
+    r = achieved - b
+    level_rows = jnp.asarray(row_level[None, :] == np.arange(K)[:, None], dtype)
+    task_error = jnp.sqrt((level_rows * w) @ (r * r) / jnp.maximum(level_rows @ w, jnp.finfo(dtype).tiny))
+    rep = lambda a: jnp.broadcast_to(a, (K,))  # noqa: E731
+    outs = dict(
+        status=rep(sol.status),
+        iterations=rep(sol.iterations),
+        primal_residual=rep(sol.primal_residual),
+        dual_residual=rep(sol.dual_residual),
+        fallback=rep(~ok),
+        task_error=task_error,
+        b_star=level_rows * achieved[None, :],
+    )
+    return _finish(stack, layout, terms, rterms, x, J, row_level, sizes, outs)
