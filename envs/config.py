@@ -1,0 +1,153 @@
+"""Typed, frozen configuration of the humanoid environments (defaults live here and only here).
+
+Units: seconds, newton-seconds (impulses), metres per second, radians. A config is hashable, so it
+keys the cache of compiled step functions (`envs.core.compiled`): two shells built from equal
+configs share one compiled program.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+
+
+class Task(enum.Enum):
+    """What the robot is asked to do."""
+
+    BALANCE = "balance"
+    """Stand still under random horizontal pushes of the torso (command is zero)."""
+    WALK = "walk"
+    """Track a commanded planar base velocity (vx, vy, yaw rate) sampled per episode."""
+
+
+class ActionKind(enum.Enum):
+    """What the policy's action means (both in [-1, 1]; see `envs.action_layers`)."""
+
+    QP = "qp"
+    """Offsets of the task targets b_t of the hierarchical whole-body QP (the QP action layer)."""
+    JOINT_PD = "joint_pd"
+    """Offsets of joint position targets tracked by a joint-space PD law (the baseline)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class PushConfig:
+    """Random horizontal pushes of the torso: a constant force `impulse / duration` for `duration` s.
+
+    The first push comes `first_push` seconds into the episode (uniform in the range), the next ones
+    every `interval` seconds (uniform in the range). Direction is uniform in the horizontal plane,
+    the impulse magnitude uniform in `impulse`.
+    """
+
+    impulse: tuple[float, float] = (0.0, 40.0)
+    first_push: tuple[float, float] = (0.5, 1.5)
+    interval: tuple[float, float] = (1.5, 3.0)
+    duration: float = 0.1
+    enabled: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class CommandConfig:
+    """Ranges of the walking command (uniform per episode); balance uses a zero command."""
+
+    vx: tuple[float, float] = (-0.3, 0.6)
+    vy: tuple[float, float] = (-0.2, 0.2)
+    yaw_rate: tuple[float, float] = (-0.4, 0.4)
+
+
+@dataclasses.dataclass(frozen=True)
+class RewardConfig:
+    """Weights of the named reward terms; reward = Σ weight_i · term_i (every term is logged).
+
+    Terms (per policy step):
+      alive          1 while not fallen
+      upright        z-component of the torso's up axis (1 upright, 0 horizontal)
+      base_height    −(z_base − z_nominal)²
+      lin_vel        exp(−‖v_xy − cmd_xy‖² / σ²), v in the heading frame
+      yaw_rate       exp(−(ω_z − cmd_yaw)² / σ²)
+      ang_vel_xy     −‖ω_xy‖²  (roll/pitch rates)
+      torque         −mean((τ / τ_max)²)
+      action_rate    −mean((a − a_prev)²)
+      qp_failure     −1 when any level of the QP cascade did not solve (0 for joint-PD)
+      termination    −1 on the step the robot falls (or the physics turns non-finite)
+    """
+
+    alive: float = 1.0
+    upright: float = 0.5
+    base_height: float = 5.0
+    lin_vel: float = 0.5
+    yaw_rate: float = 0.25
+    ang_vel_xy: float = 0.05
+    torque: float = 0.1
+    action_rate: float = 0.05
+    qp_failure: float = 1.0
+    termination: float = 50.0
+    tracking_sigma: float = 0.5
+
+    def weights(self) -> dict[str, float]:
+        return {name: getattr(self, name) for name in REWARD_TERMS}
+
+
+REWARD_TERMS = (
+    "alive",
+    "upright",
+    "base_height",
+    "lin_vel",
+    "yaw_rate",
+    "ang_vel_xy",
+    "torque",
+    "action_rate",
+    "qp_failure",
+    "termination",
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class PDConfig:
+    """The joint-PD baseline (`wbqp_jax.control.baseline.JointPD` with a moving reference):
+    q_ref = q_nominal + action_scale · a (rad);  τ = clip(τ_g + Kp (q_ref − q) − Kd q̇), with per-joint
+    Kp = τ_max / theta_sat and Kd = t_d · Kp (the library's defaults)."""
+
+    action_scale: float = 0.3
+    theta_sat: float = 0.5
+    t_d: float = 0.02
+
+
+@dataclasses.dataclass(frozen=True)
+class QPActionConfig:
+    """The QP action layer: b_t = b_t^ref + scale_t · a_t for the controlled tasks (see action_layers).
+
+    Scales are in task-acceleration units: m/s² for the COM, rad/s² for the torso orientation.
+    """
+
+    com_scale: float = 2.0
+    torso_scale: float = 4.0
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    """One environment. `episode_length` counts policy steps; the policy period is `sim_substeps`
+    physics steps of the model's timestep."""
+
+    task: Task = Task.BALANCE
+    action: ActionKind = ActionKind.QP
+    episode_length: int = 300
+    sim_substeps: int = 5
+    reset_noise: float = 0.02
+    push: PushConfig = PushConfig()
+    command: CommandConfig = CommandConfig()
+    reward: RewardConfig = RewardConfig()
+    pd: PDConfig = PDConfig()
+    qp: QPActionConfig = QPActionConfig()
+    fall_height: float = 0.55
+    """Fallen when the base is lower than this fraction of its nominal height ..."""
+    fall_tilt: float = 1.0
+    """... or the torso's up axis is tilted more than this (rad) from vertical."""
+
+    def __post_init__(self) -> None:
+        if self.episode_length < 1 or self.sim_substeps < 1:
+            raise ValueError("episode_length and sim_substeps must be positive integers")
+        lo, hi = self.push.impulse
+        if not 0.0 <= lo <= hi:
+            raise ValueError(f"push.impulse must satisfy 0 <= lo <= hi, got {self.push.impulse}")
+        if self.push.duration <= 0.0:
+            raise ValueError("push.duration must be positive")
