@@ -1,0 +1,285 @@
+"""The whole-body QP controller: one control tick, MJX state → torques (the "QP action layer").
+
+    d ─forward_terms→ WholeBodyTerms ─┐
+    targets (traced) → TaskTerms(J, b) per task ─→ solve_hierarchy(stack) → tau, qdd, F_s, λ
+
+Public API (pure functions of arrays; jit and vmap them):
+
+    ctrl = WholeBodyController.create(robot, gains=Gains(), solver=InteriorPoint(...))   # static
+    state = ctrl.init(d)                                                           # ControllerState
+    targets = ctrl.hold_targets(d)            # or targets_from_reference(ctrl, ref_k, d, state)
+    state, tau, info = controller_step(ctrl, state, d, targets)
+
+`targets` is a `Targets` pytree of per-task references, feed-forward accelerations and gains, plus an
+additive offset `delta_b` per task (a learned policy may output those: `b_t ← b_t + delta_b_t`).
+Changing any of it never retraces. `info` is a `StepInfo` (per-level status, task error, QP failure).
+
+The default priority stack (highest first):
+
+    0  feet             6-D frame task per foot: zero acceleration when in contact, tracking in swing
+    1  com              whole-body COM (3 rows)
+    2  pelvis, torso    orientation of the pelvis and of the torso (3 rows each)
+    3  posture          every actuated joint to the standing pose (the last level also regularizes)
+
+Contacts: `Targets.contact` (N_S,) marks supports in contact (λ free, foot held at zero
+acceleration); others have λ ≤ 0 and follow their swing target. After a flight phase, supports
+with `sense_contact` switch themselves on when the sole reaches the ground (`contact_height`).
+
+QP failure: a tick whose hierarchy reports a fallback at any level, or a non-finite torque, counts as
+a failure; on a non-finite torque the previous tick's torque is held (it is always finite).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from mujoco import mjx
+
+from wbqp_jax import dynamics as dyn
+from wbqp_jax._pytree import pytree_dataclass
+from wbqp_jax.hierarchy import HierarchySolution, Stack, solve_hierarchy
+from wbqp_jax.qp.solvers import InteriorPoint
+from wbqp_jax.robots import Robot
+from wbqp_jax.tasks import (
+    ComTask,
+    FrameOrientationTask,
+    FrameTask,
+    JointTarget,
+    OrientationTarget,
+    PointTarget,
+    PoseTarget,
+    PostureTask,
+    TaskTerms,
+)
+
+FOOT_NAMES = ("foot_0", "foot_1", "foot_2", "foot_3")
+
+
+@dataclasses.dataclass(frozen=True)
+class Gains:
+    """PD gains of the task references (b = a_ff + Kp e + Kd ė), scalars applied to every row.
+
+    The defaults are critically damped at natural frequencies the 100 Hz zero-order-hold loop
+    tolerates (ω·T ≤ 0.3): COM 10 rad/s, orientations 15 rad/s, swing feet 20 rad/s, posture 8 rad/s.
+    """
+
+    com_kp: float = 100.0
+    com_kd: float = 20.0
+    orient_kp: float = 225.0
+    orient_kd: float = 30.0
+    foot_kp: float = 400.0
+    foot_kd: float = 40.0
+    posture_kp: float = 64.0
+    posture_kd: float = 16.0
+
+
+@pytree_dataclass
+class Targets:
+    """Traced references of every task of the default stack (see the module docstring).
+
+    feet: `PoseTarget` whose leaves have a leading N_S axis; contact, sense_contact, foot_weight (N_S,);
+    com: `PointTarget`; pelvis, torso: `OrientationTarget`; posture: `JointTarget`;
+    delta_b: dict task name → (rows,) additive offset of that task's b_t.
+    """
+
+    feet: PoseTarget
+    com: PointTarget
+    pelvis: OrientationTarget
+    torso: OrientationTarget
+    posture: JointTarget
+    contact: jax.Array
+    sense_contact: jax.Array
+    foot_weight: jax.Array
+    delta_b: dict
+
+
+@pytree_dataclass
+class ControllerState:
+    """Carried between ticks: the last finite torque (held if a tick's torque is not finite)."""
+
+    tau: jax.Array
+
+
+@pytree_dataclass
+class StepInfo:
+    """Per-tick report: qp_failed (), fallback/status/task_error/iterations (K,), active (N_S,),
+    dynamics_residual (), F_s (N_S, 6) the QP's planned support wrenches, qdd (nv,) planned."""
+
+    qp_failed: jax.Array
+    fallback: jax.Array
+    status: jax.Array
+    task_error: jax.Array
+    iterations: jax.Array
+    active: jax.Array
+    dynamics_residual: jax.Array
+    F_s: jax.Array
+    qdd: jax.Array
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class WholeBodyController:
+    """Static structure of the controller: robot, task specs, the priority stack, gains.
+
+    Hashes by identity, so it can be closed over or passed as a static argument.
+    """
+
+    robot: Robot
+    feet: tuple[FrameTask, ...]
+    com: ComTask
+    pelvis: FrameOrientationTask
+    torso: FrameOrientationTask
+    posture: PostureTask
+    stack: Stack
+    gains: Gains
+    q_stand: np.ndarray  # (nq,) standing pose (posture reference)
+    feet_stand_z: np.ndarray  # (N_S,) foot-origin heights when standing (contact sensing)
+    contact_height: float = 0.01
+
+    @staticmethod
+    def create(robot: Robot, *, gains: Gains | None = None, solver=None, torso_body: str = "torso",
+               pelvis_body: str | None = None, q_stand: np.ndarray | None = None, pin_tol: float = 1e-5,
+               levels: tuple[tuple[str, ...], ...] | None = None) -> "WholeBodyController":
+        """The default stack (module docstring) on `robot`. `levels` may regroup the task names."""
+        mm = robot.mj_model
+        if robot.N_S > len(FOOT_NAMES):
+            raise ValueError(f"at most {len(FOOT_NAMES)} supports are supported, robot has {robot.N_S}")
+        feet = tuple(FrameTask(frame=dyn.Frame(name=s.body, body_id=s.body_id), name=FOOT_NAMES[i])
+                     for i, s in enumerate(robot.supports))
+        pelvis_name = pelvis_body or mm.body(robot.root_body_id).name
+        pelvis = FrameOrientationTask(frame=dyn.frame(robot, pelvis_name), name="pelvis")
+        torso = FrameOrientationTask(frame=dyn.frame(robot, torso_body), name="torso")
+        com = ComTask(name="com")
+        posture = PostureTask.create(robot, name="posture")
+        names = tuple(f.name for f in feet)
+        if levels is None:
+            levels = (names, ("com",), ("pelvis", "torso"), ("posture",))
+        solver = solver or InteriorPoint(tol=1e-6, max_iter=50)
+        stack = Stack(levels=levels, solver=solver, pin_tol=pin_tol)
+        q_stand = robot.keyframe_qpos() if q_stand is None else np.asarray(q_stand, float)
+        from wbqp_jax.control.references import standing_geometry
+
+        geo = standing_geometry(robot, q_stand)
+        return WholeBodyController(robot=robot, feet=feet, com=com, pelvis=pelvis, torso=torso, posture=posture,
+                                   stack=stack, gains=gains or Gains(), q_stand=q_stand,
+                                   feet_stand_z=geo.feet[:, 2].copy())
+
+    @property
+    def task_names(self) -> tuple[str, ...]:
+        return tuple(self.stack.names)
+
+    def task_dims(self) -> dict[str, int]:
+        out = {f.name: f.dim for f in self.feet}
+        out.update({"com": self.com.dim, "pelvis": self.pelvis.dim, "torso": self.torso.dim,
+                    "posture": self.posture.dim})
+        return out
+
+    def init(self, d: mjx.Data) -> ControllerState:
+        return ControllerState(tau=jnp.zeros(self.robot.nu, d.qpos.dtype))
+
+    def hold_targets(self, d: mjx.Data) -> Targets:
+        """Stand still where the robot is: COM and feet held at their current values, pelvis and torso
+        upright (yaw kept), posture at the standing pose, every support in contact."""
+        robot, g, m = self.robot, self.gains, self.robot.m
+        dt = d.qpos.dtype
+        d = dyn.forward_terms(m, d)
+        com = self.com.hold_target(robot, m, d, g.com_kp, g.com_kd)
+        feet = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *[f.hold_target(robot, m, d, g.foot_kp, g.foot_kd)
+                                                                  for f in self.feet])
+        return self._assemble(d, com_pos=com.pos, com_vel=jnp.zeros(3, dt), com_acc=jnp.zeros(3, dt), feet=feet,
+                              contact=jnp.ones(robot.N_S, dt), sense=jnp.zeros(robot.N_S, dt))
+
+    def _upright(self, R: jax.Array) -> jax.Array:
+        """The yaw-only rotation closest to `R` (keeps heading, removes roll and pitch)."""
+        yaw = jnp.arctan2(R[1, 0], R[0, 0])
+        c, s = jnp.cos(yaw), jnp.sin(yaw)
+        z, o = jnp.zeros_like(c), jnp.ones_like(c)
+        return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
+
+    def _assemble(self, d, *, com_pos, com_vel, com_acc, feet: PoseTarget, contact, sense) -> Targets:
+        robot, g = self.robot, self.gains
+        dt = d.qpos.dtype
+        v3 = lambda x: jnp.full(3, x, dt)  # noqa: E731
+        z3 = jnp.zeros(3, dt)
+        R_pelvis = d.xmat[self.pelvis.frame.body_id]
+        up = self._upright(R_pelvis)
+        orient = OrientationTarget(R=up, omega=z3, alpha=z3, kp=v3(g.orient_kp), kd=v3(g.orient_kd))
+        nu = robot.nu
+        posture = JointTarget(q=jnp.asarray(self.q_stand[list(robot.actuated_qpos)], dt), qd=jnp.zeros(nu, dt),
+                              qdd=jnp.zeros(nu, dt), kp=jnp.full(nu, g.posture_kp, dt),
+                              kd=jnp.full(nu, g.posture_kd, dt))
+        dims = self.task_dims()
+        return Targets(feet=feet, com=PointTarget(pos=com_pos, vel=com_vel, acc=com_acc, kp=v3(g.com_kp),
+                                                  kd=v3(g.com_kd)),
+                       pelvis=orient, torso=orient, posture=posture, contact=jnp.asarray(contact, dt),
+                       sense_contact=jnp.asarray(sense, dt), foot_weight=jnp.ones(robot.N_S, dt),
+                       delta_b={n: jnp.zeros(k, dt) for n, k in dims.items()})
+
+
+def targets_from_reference(ctrl: WholeBodyController, ref, d: mjx.Data) -> Targets:
+    """Targets of one tick from a `references.Reference` tick `ref` (feet keep their standing,
+    upright orientation; the pelvis and torso are held upright with their current heading)."""
+    g = ctrl.gains
+    dt = d.qpos.dtype
+    n_s = ctrl.robot.N_S
+    eye = jnp.broadcast_to(jnp.eye(3, dtype=dt), (n_s, 3, 3))
+    zeros3 = jnp.zeros((n_s, 3), dt)
+    feet = PoseTarget(R=eye, pos=ref.feet, vel=jnp.concatenate([zeros3, ref.feet_vel], axis=1),
+                      acc=jnp.concatenate([zeros3, ref.feet_acc], axis=1), kp=jnp.full((n_s, 6), g.foot_kp, dt),
+                      kd=jnp.full((n_s, 6), g.foot_kd, dt))
+    return ctrl._assemble(d, com_pos=ref.com, com_vel=ref.com_vel, com_acc=ref.com_acc, feet=feet,
+                          contact=ref.contact, sense=ref.sense_contact)
+
+
+def _sensed_contact(ctrl: WholeBodyController, d: mjx.Data, targets: Targets) -> jax.Array:
+    ids = np.asarray(ctrl.robot.support_body_ids)
+    z = d.xpos[ids, 2]
+    touching = (z - jnp.asarray(ctrl.feet_stand_z, z.dtype)) < ctrl.contact_height
+    sensed = jnp.where(targets.sense_contact > 0.5, touching.astype(z.dtype), 0.0)
+    return jnp.maximum(targets.contact, sensed)
+
+
+def controller_step(ctrl: WholeBodyController, state: ControllerState, d: mjx.Data, targets: Targets,
+                    ) -> tuple[ControllerState, jax.Array, StepInfo]:
+    """One control tick: `(state, d, targets) -> (state, tau, info)` (see the module docstring).
+
+    `d` may come straight from `mjx.step` (its kinematics are recomputed here). Pure, jittable,
+    vmappable over any leading batch of `state, d, targets`.
+    """
+    robot, m = ctrl.robot, ctrl.robot.m
+    d = dyn.forward_terms(m, d)
+    active = _sensed_contact(ctrl, d, targets)
+    terms = dyn.whole_body_terms(robot, m, d, active)
+    tasks: dict[str, TaskTerms] = {}
+    weights: dict[str, jax.Array] = {}
+    for i, foot in enumerate(ctrl.feet):
+        tgt = jax.tree_util.tree_map(lambda x: x[i], targets.feet)
+        # a foot in contact is held at zero acceleration: zero gains and feed-forward
+        on = active[i]
+        tgt = tgt.replace(acc=tgt.acc * (1 - on), kp=tgt.kp * (1 - on), kd=tgt.kd * (1 - on))
+        tasks[foot.name] = foot.evaluate(robot, m, d, tgt)
+        weights[foot.name] = targets.foot_weight[i]
+    tasks["com"] = ctrl.com.evaluate(robot, m, d, targets.com)
+    tasks["pelvis"] = ctrl.pelvis.evaluate(robot, m, d, targets.pelvis)
+    tasks["torso"] = ctrl.torso.evaluate(robot, m, d, targets.torso)
+    tasks["posture"] = ctrl.posture.evaluate(robot, m, d, targets.posture)
+    tasks = {n: TaskTerms(J=t.J, b=t.b + targets.delta_b[n]) for n, t in tasks.items()}
+    sol: HierarchySolution = solve_hierarchy(ctrl.stack, terms, tasks, weights)
+    finite = jnp.all(jnp.isfinite(sol.tau))
+    tau = jnp.where(finite, sol.tau, state.tau)
+    failed = jnp.any(sol.fallback) | ~finite
+    info = StepInfo(qp_failed=failed, fallback=sol.fallback, status=sol.status, task_error=sol.task_error,
+                    iterations=sol.iterations, active=active, dynamics_residual=sol.dynamics_residual,
+                    F_s=sol.F_s, qdd=sol.qdd)
+    return ControllerState(tau=tau), tau, info
+
+
+def reference_policy(ctrl: WholeBodyController):
+    """A `simulate` policy that tracks a `Reference` (the scan's `x`) with the QP controller."""
+
+    def policy(state, d, ref):
+        return controller_step(ctrl, state, d, targets_from_reference(ctrl, ref, d))
+
+    return policy
