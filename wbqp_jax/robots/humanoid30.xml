@@ -28,6 +28,10 @@
     solimp = (0.95, 0.99, 0.001, 0.5, 2): high impedance for near-rigid normal contact, but below the
       0.9999 that gives NaN in float32 MJX;
     friction 1.0 (sliding), the QP's pyramid uses a smaller mu (0.7) for margin.
+  Measured rigidity (C MuJoCo, standing, small random torques, forces inside the cone): qacc is
+  within 1.6 % of the rigid-contact solution, contact points accelerate ~0.3 m/s^2.  solimp
+  (0.99, 0.999) halves that to 0.3 % / 0.07 m/s^2 but gave a 8 rad/s velocity spike at the
+  first touch-down in float32 MJX, so the float32-safe (0.95, 0.99) is kept.
   Why impratio 1 and not the 10 of ENVIRONMENT.md: measured on this model (C MuJoCo, PD standing),
   impratio >= 2 makes a foot touching down with a little tangential velocity (or the first step
   from the keyframe, soles 3e-5 m above the floor) produce friction-driven impulses of several kN
