@@ -124,12 +124,16 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         z0 = mask * 1.0
     else:
         # Interior push of a previous solution: slacks and duals at least `margin` from 0.
-        margin = jnp.asarray(1e-3 if np.dtype(dtype) == np.float64 else 1e-2, dtype)
         x0 = jnp.where(jnp.isfinite(warm.x), warm.x, 0.0).astype(dtype)
         y0 = jnp.where(jnp.isfinite(warm.y), warm.y, 0.0).astype(dtype)
-        zg = kkt.group_duals(d, jnp.nan_to_num(warm.z).astype(dtype), jnp.nan_to_num(warm.z_box).astype(dtype))
-        s0 = jnp.where(mask > 0, jnp.maximum(c_of(x0), margin), 1.0)
-        z0 = mask * jnp.maximum(zg, margin)
+        zc, zb = jnp.nan_to_num(warm.z).astype(dtype), jnp.nan_to_num(warm.z_box).astype(dtype)
+        zg = kkt.group_duals(d, zc, zb)
+        margin = jnp.asarray(1e-3 if np.dtype(dtype) == np.float64 else 1e-2, dtype)
+        # A warm point that already meets the tolerance is returned as is (0 iterations).
+        raw_ok = kkt.converged(kkt.residuals(d, x0, y0, zc, zb), tol, rtol)
+        push = jnp.where(raw_ok, floor, margin)
+        s0 = jnp.where(mask > 0, jnp.maximum(c_of(x0), push), 1.0)
+        z0 = mask * jnp.maximum(zg, jnp.where(raw_ok, 0.0, margin))
         rho0 = jnp.maximum(jnp.asarray(rho_min, dtype), rho0 * 1e-2)
         delta0 = jnp.maximum(jnp.asarray(delta_min, dtype), delta0 * 1e-2)
 

@@ -1,0 +1,85 @@
+"""jit / vmap / no-retrace / warm start for the interior point."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from _qp_fixtures import TRACES, counted_solver, planted, stack, wbc_level
+from wbqp_jax import QP, Status
+from wbqp_jax.qp import InteriorPoint, solve_qp
+
+solve = counted_solver("ipm", solver=InteriorPoint())
+
+
+def test_no_retrace_when_only_data_change():
+    rng = np.random.default_rng(31)
+    qps = [planted(rng, 8, 2, 3)[0] for _ in range(3)]
+    before = TRACES["ipm"]
+    for qp in qps:
+        assert int(solve(jax.tree_util.tree_map(jnp.asarray, qp)).status) == Status.SOLVED
+    assert TRACES["ipm"] - before == 1
+    # same shapes, new values, also as NumPy input: still no retrace
+    solve(jax.tree_util.tree_map(jnp.asarray, qps[0].replace(q=qps[0].q + 1.0)))
+    assert TRACES["ipm"] - before == 1
+    # a new shape is a new program
+    solve(jax.tree_util.tree_map(jnp.asarray, planted(rng, 9, 2, 3)[0]))
+    assert TRACES["ipm"] - before == 2
+
+
+def test_vmap_matches_loop_and_freezes_converged_lanes():
+    rng = np.random.default_rng(32)
+    # well-conditioned problems (x determined to ~1e-12), so batched vs unbatched rounding cannot matter
+    qps = [planted(rng, 20, 5, 8)[0] for _ in range(4)]
+    qps[1] = qps[1].replace(q=qps[1].q * 30.0)  # a harder lane: more iterations than the others
+    batched = jax.jit(jax.vmap(solve_qp))(jax.tree_util.tree_map(jnp.asarray, stack(qps)))
+    iters = []
+    for i, qp in enumerate(qps):
+        single = solve(jax.tree_util.tree_map(jnp.asarray, qp))
+        # a lane that converged early must return exactly its own unbatched result: it was frozen
+        np.testing.assert_allclose(batched.x[i], single.x, rtol=0, atol=1e-9)
+        assert int(batched.iterations[i]) == int(single.iterations)
+        iters.append(int(single.iterations))
+    assert np.all(np.asarray(batched.status) == Status.SOLVED)
+    assert len(set(iters)) > 1  # lanes did stop at different iterations
+
+
+def test_warm_start_cuts_iterations():
+    rng = np.random.default_rng(33)
+    for form in ("full", "reduced"):
+        qp = wbc_level(rng, form)
+        sol = solve(qp)
+        pert = qp.replace(q=qp.q * (1 + 1e-4 * rng.standard_normal(qp.q.shape)),
+                          b=qp.b * (1 + 1e-4 * rng.standard_normal(qp.b.shape)))
+        cold = solve(pert)
+        warm = solve(pert, sol)
+        assert int(cold.status) == Status.SOLVED and int(warm.status) == Status.SOLVED
+        assert int(warm.iterations) < int(cold.iterations), (form, int(warm.iterations), int(cold.iterations))
+        np.testing.assert_allclose(warm.x, cold.x, atol=1e-5 * max(1.0, np.abs(np.asarray(cold.x)).max()))
+    # warm start from the exact solution of the same problem: no step needed
+    same = solve(qp, sol)
+    assert int(same.iterations) <= 1 and int(same.status) == Status.SOLVED
+
+
+def test_warm_start_shape_is_validated():
+    qp, _ = planted(np.random.default_rng(34), 5, 1, 2)
+    sol = solve_qp(qp)
+    other, _ = planted(np.random.default_rng(34), 6, 1, 2)
+    try:
+        solve_qp(other, warm_start=sol)
+    except ValueError as e:
+        assert "warm_start.x" in str(e)
+    else:
+        raise AssertionError("mismatched warm start accepted")
+
+
+def test_grad_under_jit_of_vmap_traced_nan_is_status():
+    # NaN inside a traced batch: NUMERICAL_ERROR for that lane only, finite x everywhere
+    P = np.eye(2)
+    good = QP(P=P, q=np.array([1.0, -1.0]), lb=-np.ones(2), ub=np.ones(2))
+    bad = good.replace(q=np.array([np.nan, 1.0]))
+    sols = jax.jit(jax.vmap(solve_qp))(jax.tree_util.tree_map(jnp.asarray, stack([good, bad])))
+    assert list(np.asarray(sols.status)) == [Status.SOLVED, Status.NUMERICAL_ERROR]
+    assert np.all(np.isfinite(np.asarray(sols.x)))
+    # under jit (traced, no concrete check) a NaN also becomes a status, not an exception
+    s = jax.jit(solve_qp)(jax.tree_util.tree_map(jnp.asarray, bad))
+    assert int(s.status) == Status.NUMERICAL_ERROR
