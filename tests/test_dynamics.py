@@ -231,3 +231,21 @@ def test_unknown_frame_lists_valid_names():
     robot = fx.humanoid()
     with pytest.raises(ValueError, match=r"unknown frame 'left_hnd'.*valid bodies: .*'left_hand'.*valid sites: .*'left_palm'"):
         dyn.frame(robot, "left_hnd")
+
+
+def test_robot_is_a_static_jit_argument_and_mu_is_traced():
+    """`jit(..., static_argnums=0)` over the robot; a new mu changes V without retracing."""
+    robot = fx.humanoid()
+    traces = []
+
+    def f(robot, m, d, active, mu):
+        traces.append(1)
+        return dyn.whole_body_terms(robot, m, d, active, mu=mu).V
+
+    g = jax.jit(f, static_argnums=0)
+    d = fx.forward_fn(robot)(robot.keyframe_qpos(), np.zeros(robot.nv))
+    V1 = g(robot, robot.m, d, jnp.ones(2), 0.5)
+    V2 = g(robot, robot.m, d, jnp.ones(2), 0.9)
+    assert len(traces) == 1
+    np.testing.assert_allclose(np.linalg.norm(V1[:2], axis=0) / V1[2], 0.5, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(V2[:2], axis=0) / V2[2], 0.9, atol=1e-12)
