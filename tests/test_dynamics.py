@@ -106,12 +106,10 @@ def test_frame_jacobians_every_body(cases):
             np.testing.assert_allclose(fk.vel, fk.J @ qvel, atol=TOL, rtol=0)
 
 
-def test_site_frame_and_offset(cases):
-    robot, _, states = cases
+def test_site_frame_and_offset():
+    robot, _, states = _cases("humanoid30")  # Gymnasium's humanoid has no sites
     mm = robot.mj_model
-    if mm.nsite == 0:
-        pytest.skip("model has no sites")
-    sname = mm.site(mm.nsite - 1).name
+    sname = "right_palm"
     fr = dyn.frame(robot, sname, pos=(0.01, -0.02, 0.03))
     for qpos, qvel, md, d, _, _, _ in states[:1]:
         fk = dyn.frame_kinematics(robot, robot.m, d, fr)
