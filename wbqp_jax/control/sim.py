@@ -73,10 +73,10 @@ class TickLog:
     """What is recorded once per control tick (leading axis: tick). Sampled *before* the tick's steps.
 
     `tau_cmd` is the controller's torque; `tau_applied` the actuator force MuJoCo applied (clamped).
-    `friction_ratio` is the largest `‖f_t‖ / f_n` over contacts carrying more than 1 N during the
-    tick's physics steps (compare with the QP's μ; 0 when nothing touches); `normal_force` the total
-    contact normal force (N) at the tick's last step; `n_contacts` the number of contacts carrying
-    force there.
+    `friction_ratio` is the largest `‖F_xy‖ / F_z` of a support's net contact force (supports
+    carrying more than 5 N) during the tick's physics steps: the friction-cone usage of the foot,
+    to compare with μ (0 when nothing touches). `normal_force` is the total normal force (N) and
+    `n_contacts` the number of loaded supports, both at the tick's last step.
     """
 
     t: jax.Array
@@ -90,34 +90,37 @@ class TickLog:
     n_contacts: jax.Array
 
 
-def contact_forces(m: mjx.Model, d: mjx.Data) -> tuple[jax.Array, jax.Array]:
-    """Contact-frame forces `(f_n, ‖f_t‖)` of every contact slot, and each slot's friction μ.
+def support_forces(robot: Robot, d: mjx.Data) -> jax.Array:
+    """Net world-frame contact force (N_S, 3) on each support body, from MuJoCo's contact forces.
 
-    Returns `(f, mu)` with `f` of shape (ncon, 2) holding `[f_n, ‖f_t‖]` (zero for slots not in the
-    constraint set). Works for the pyramidal and the elliptic cone (decoded by MJX's `contact_force`).
+    Every contact slot's force (decoded by MJX's `contact_force`, pyramidal or elliptic cone) is
+    rotated to the world frame and summed over the slots whose geom belongs to that support. The
+    sign is that of the force exerted by the environment on the robot.
     """
+    m = robot.m
     ncon = d._impl.contact.efc_address.shape[0]
     if ncon == 0:
-        z = jnp.zeros((0,), d.qpos.dtype)
-        return jnp.zeros((0, 2), d.qpos.dtype), z
+        return jnp.zeros((robot.N_S, 3), d.qpos.dtype)
     # contact_force indexes efc rows with static addresses: a Python loop over the fixed slots.
-    f6 = jnp.stack([mjx._src.support.contact_force(m, d, i) for i in range(ncon)])
-    f_n = f6[:, 0]
-    f_t = jnp.linalg.norm(f6[:, 1:3] + 1e-30, axis=-1)
-    mu = d._impl.contact.friction[:, 0]
-    return jnp.stack([f_n, f_t], axis=-1), mu
+    f = jnp.stack([mjx._src.support.contact_force(m, d, i, to_world_frame=True)[:3] for i in range(ncon)])
+    geom_body = jnp.asarray(robot.mj_model.geom_bodyid)
+    b1, b2 = geom_body[d._impl.contact.geom[:, 0]], geom_body[d._impl.contact.geom[:, 1]]
+    out = []
+    for body in robot.support_body_ids:
+        # MuJoCo's contact force acts on geom 2 from geom 1 along +normal; flip for the robot's side
+        sign = jnp.where(b2 == body, 1.0, 0.0) - jnp.where(b1 == body, 1.0, 0.0)
+        out.append(jnp.sum(sign[:, None] * f, axis=0))
+    return jnp.stack(out)
 
 
-def _contact_stats(m: mjx.Model, d: mjx.Data) -> tuple[jax.Array, jax.Array, jax.Array]:
-    f, mu = contact_forces(m, d)
-    del mu
-    if f.shape[0] == 0:
-        zero = jnp.zeros((), d.qpos.dtype)
-        return zero, zero, jnp.zeros((), jnp.int32)
-    f_n, f_t = f[:, 0], f[:, 1]
-    loaded = f_n > 1.0  # tiny normal forces make the ratio meaningless
+def _contact_stats(robot: Robot, d: mjx.Data) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(largest ‖F_xy‖ / F_z over loaded supports, total normal force, number of loaded supports)."""
+    F = support_forces(robot, d)
+    f_n = F[:, 2]
+    f_t = jnp.sqrt(F[:, 0] ** 2 + F[:, 1] ** 2)
+    loaded = f_n > 5.0  # a barely touching foot's ratio is meaningless
     ratio = jnp.where(loaded, f_t / jnp.where(loaded, f_n, 1.0), 0.0).max()
-    return ratio, f_n.sum(), (f_n > 1e-6).sum().astype(jnp.int32)
+    return ratio, jnp.maximum(f_n, 0.0).sum(), loaded.sum().astype(jnp.int32)
 
 
 def simulate(
@@ -158,7 +161,7 @@ def simulate(
         f = push.force(d.time)
         xfrc = d.xfrc_applied.at[push_body, 0:3].set(f)
         d = mjx.step(m, d.replace(xfrc_applied=xfrc))
-        e, _, _ = _contact_stats(m, d)
+        e, _, _ = _contact_stats(robot, d)
         return (d, jnp.maximum(ratio, e)), None
 
     def tick(carry, x):
@@ -166,7 +169,7 @@ def simulate(
         ps, tau, info = policy(ps, d, x)
         d_in = d.replace(ctrl=tau * ctrl_per_tau)
         (d_out, ratio), _ = jax.lax.scan(physics, (d_in, jnp.zeros((), d.qpos.dtype)), None, length=control_every)
-        _, f_n, n_on = _contact_stats(m, d_out)
+        _, f_n, n_on = _contact_stats(robot, d_out)
         log = TickLog(
             t=d.time,
             qpos=d.qpos,

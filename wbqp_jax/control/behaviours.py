@@ -1,0 +1,261 @@
+"""Scripted behaviours on a humanoid: a reference schedule, an optional push, and outcome checks.
+
+    result = run_behaviour("push", robot, controller="qp", batch=8)
+
+Behaviours (in the order of the project's priorities):
+
+    stand         quiet standing, 2 s
+    sway          lateral COM sway ±4 cm at 0.5 Hz
+    squat         vertical COM oscillation ±4 cm at 0.5 Hz
+    push          standing, then an impulse at the pelvis (batch lanes: directions × magnitudes)
+    weight_shift  COM over the left foot, right foot lifted 5 cm for 1.5 s, back to double support
+    walk          LIPM/DCM walking forward at 0.5 m/s
+    jump          vertical jump: crouch, push-off, flight, landing
+
+Controllers: "qp" (the whole-body QP hierarchy, `controller.WholeBodyController`) or "pd" (the
+joint-PD baseline). Everything runs through one jitted, vmapped `simulate` per (behaviour, controller,
+batch); the compiled function is cached for the process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+
+from wbqp_jax.control import references as refs
+from wbqp_jax.control.baseline import JointPD
+from wbqp_jax.control.controller import WholeBodyController, reference_policy
+from wbqp_jax.control.metrics import Outcome, outcome
+from wbqp_jax.control.sim import Push, TickLog, initial_data, simulate
+from wbqp_jax.robots import Robot
+
+CONTROL_EVERY = 5
+"""Default physics steps per control tick: 5 × 2 ms = 100 Hz. The hierarchy costs ~15 ms per tick on
+one CPU core, so 100 Hz keeps the demo within minutes; the rate study in benchmarks/closed_loop.py
+measures what 50 Hz and 250/500 Hz change in tracking."""
+
+
+@dataclasses.dataclass(frozen=True)
+class BehaviourSpec:
+    """A behaviour: `reference(geo, dt) -> (Reference, extra)`, a push maker, and its name."""
+
+    name: str
+    reference: Callable[[refs.StandingGeometry, float], tuple[refs.Reference, Any]]
+    description: str
+    pushes: Callable[[int], Push] | None = None  # batch size -> batched Push (leading axis)
+
+
+def push_grid(magnitudes, directions_deg, *, t_start: float = 0.5, duration: float = 0.1) -> tuple[Push, np.ndarray]:
+    """A batched `Push` over every (magnitude, direction) pair; returns it and the (n, 2) grid."""
+    mags = np.asarray(magnitudes, float)
+    dirs = np.deg2rad(np.asarray(directions_deg, float))
+    grid = np.array([(m, d) for m in mags for d in dirs])
+    imp = np.stack([grid[:, 0] * np.cos(grid[:, 1]), grid[:, 0] * np.sin(grid[:, 1]), np.zeros(len(grid))], axis=1)
+    n = len(grid)
+    return (Push(impulse=jnp.asarray(imp), t_start=jnp.full((n,), t_start), duration=jnp.full((n,), duration)),
+            np.stack([grid[:, 0], np.rad2deg(grid[:, 1])], axis=1))
+
+
+def _default_pushes(batch: int) -> Push:
+    # a standing push of 20 N·s, spread over `batch` horizontal directions
+    dirs = np.linspace(0.0, 360.0, batch, endpoint=False)
+    return push_grid([20.0], dirs)[0]
+
+
+BEHAVIOURS: dict[str, BehaviourSpec] = {
+    "stand": BehaviourSpec("stand", lambda g, dt: (refs.standing(g, 2.0, dt), None), "quiet standing, 2 s"),
+    "sway": BehaviourSpec("sway", lambda g, dt: (refs.sway(g, 4.0, dt, amplitude=0.04, frequency=0.5), None),
+                          "lateral COM sway ±4 cm at 0.5 Hz, 4 s"),
+    "squat": BehaviourSpec("squat", lambda g, dt: (refs.squat(g, 4.0, dt, depth=0.04, frequency=0.5), None),
+                           "vertical COM oscillation ±4 cm at 0.5 Hz, 4 s"),
+    "push": BehaviourSpec("push", lambda g, dt: (refs.standing(g, 2.5, dt), None),
+                          "standing, 20 N·s pelvis push at t = 0.5 s over 0.1 s in several directions",
+                          pushes=_default_pushes),
+    "weight_shift": BehaviourSpec("weight_shift", lambda g, dt: (refs.weight_shift(g, dt), None),
+                                  "COM over the left foot, right foot up 5 cm for 1.5 s, and back"),
+    "walk": BehaviourSpec("walk", lambda g, dt: refs.walk(g, dt, speed=0.5), "LIPM/DCM walking forward at 0.5 m/s"),
+    "jump": BehaviourSpec("jump", lambda g, dt: refs.jump(g, dt, apex=0.2), "vertical jump, planned apex 0.2 m"),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class BehaviourResult:
+    """Everything a behaviour run produced (host numpy; leading axis of per-lane arrays: lane)."""
+
+    name: str
+    controller: str
+    dt: float  # control period
+    log: TickLog  # numpy leaves, (batch, n_ticks, ...)
+    info: Any  # controller StepInfo (numpy, batched) or None
+    reference: refs.Reference  # numpy leaves, (n_ticks, ...)
+    outcome: Outcome
+    metrics: dict[str, float]
+    extra: Any = None
+    pushes: np.ndarray | None = None  # (batch, 3) impulses, N·s
+
+
+CHUNK_TICKS = 25
+"""Control ticks per compiled call. Behaviours of any length reuse one compiled chunk (per controller
+and batch size), the state is carried between chunks, and the progress bar advances per chunk."""
+
+
+@functools.lru_cache(maxsize=32)
+def _compiled_chunk(robot: Robot, controller: str, ctrl: WholeBodyController | None, pd: JointPD | None,
+                    chunk: int, control_every: int):
+    """`jit(vmap(simulate))` of `chunk` ticks over a batch of lanes (state, policy state, push)."""
+    if controller == "qp":
+        policy = reference_policy(ctrl)
+    else:
+        policy = pd.policy(robot.m)
+
+    def one(d, ps, ref, push):
+        return simulate(robot, d, policy, ps, ref, n_ticks=chunk, control_every=control_every, push=push)
+
+    return jax.jit(jax.vmap(one, in_axes=(0, 0, None, 0)))
+
+
+def run_chunked(robot: Robot, controller: str, ref: refs.Reference, pushes: Push, *, control_every: int,
+                ctrl: WholeBodyController | None = None, pd: JointPD | None = None, d0=None,
+                progress: Callable[[int], None] | None = None, chunk: int = CHUNK_TICKS):
+    """Simulate `ref` on every lane of the batched `pushes`, `chunk` ticks per compiled call.
+
+    Returns numpy `(log, info)` with leading axes (lane, tick). `progress(k)` is called with the
+    number of ticks just finished.
+    """
+    n = ref.n_ticks
+    lanes = int(np.asarray(pushes.impulse).shape[0])
+    n_chunks = -(-n // chunk)
+    pad = n_chunks * chunk - n
+    # pad by holding the last tick's reference (those ticks are simulated, then dropped)
+    ref_p = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), ref)
+    fn = _compiled_chunk(robot, controller, ctrl, pd, chunk, control_every)
+    d0 = initial_data(robot) if d0 is None else d0
+    d = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (lanes, *jnp.shape(x))), d0)
+    ps0 = ctrl.init(d0) if controller == "qp" else jnp.zeros((), d0.qpos.dtype)
+    ps = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (lanes, *jnp.shape(x))), ps0)
+    logs, infos = [], []
+    for c in range(n_chunks):
+        ref_c = jax.tree_util.tree_map(lambda x: x[c * chunk:(c + 1) * chunk], ref_p)
+        d, ps, log, info = fn(d, ps, ref_c, pushes)
+        logs.append(_numpy(log))
+        infos.append(_numpy(info))
+        if progress is not None:
+            progress(min(chunk, n - c * chunk))
+    cat = lambda *xs: np.concatenate(xs, axis=1)[:, :n]  # noqa: E731
+    return jax.tree_util.tree_map(cat, *logs), jax.tree_util.tree_map(cat, *infos)
+
+
+@functools.lru_cache(maxsize=8)
+def default_controller(robot: Robot) -> WholeBodyController:
+    """The default `WholeBodyController` of `robot`, built once per process."""
+    return WholeBodyController.create(robot)
+
+
+@functools.lru_cache(maxsize=8)
+def default_baseline(robot: Robot) -> JointPD:
+    return JointPD.from_robot(robot)
+
+
+def _numpy(tree):
+    return jax.tree_util.tree_map(lambda x: np.asarray(x), tree)
+
+
+def body_positions(robot: Robot, qpos: np.ndarray, bodies: tuple[int, ...]) -> np.ndarray:
+    """World positions (T, len(bodies), 3) of body origins along a trajectory (C MuJoCo kinematics)."""
+    mm = robot.mj_model
+    d = mujoco.MjData(mm)
+    out = np.full((qpos.shape[0], len(bodies), 3), np.nan)
+    for k, q in enumerate(qpos):
+        if not np.all(np.isfinite(q)):
+            break
+        d.qpos[:] = q
+        mujoco.mj_kinematics(mm, d)
+        out[k] = d.xpos[list(bodies)]
+    return out
+
+
+def run_behaviour(name: str, robot: Robot, *, controller: str = "qp", batch: int = 1,
+                  control_every: int = CONTROL_EVERY, pushes: Push | None = None,
+                  duration: float | None = None, ctrl: WholeBodyController | None = None,
+                  progress: Callable[[int], None] | None = None) -> BehaviourResult:
+    """Run behaviour `name` with `controller` ("qp" or "pd") on `batch` lanes.
+
+    Lanes differ only by their push (the `push` behaviour spreads `batch` directions; pass `pushes`,
+    a batched `Push`, to choose them). `duration` truncates the schedule (seconds).
+    """
+    if name not in BEHAVIOURS:
+        raise ValueError(f"unknown behaviour {name!r}; choose from {sorted(BEHAVIOURS)}")
+    if controller not in ("qp", "pd"):
+        raise ValueError(f"unknown controller {controller!r}; choose 'qp' or 'pd'")
+    if batch < 1 or control_every < 1:
+        raise ValueError(f"batch and control_every must be >= 1, got {batch}, {control_every}")
+    spec = BEHAVIOURS[name]
+    dt = robot.dt * control_every
+    geo = refs.standing_geometry(robot)
+    ref, extra = spec.reference(geo, dt)
+    if duration is not None:
+        n = max(1, min(ref.n_ticks, int(round(duration / dt))))
+        ref = jax.tree_util.tree_map(lambda x: x[:n], ref)
+    if pushes is None and spec.pushes is not None:
+        pushes = spec.pushes(batch)
+    if pushes is not None and np.asarray(pushes.impulse).ndim == 1:
+        pushes = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch, *jnp.shape(x))), pushes)
+    if pushes is None:
+        pushes = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch, *jnp.shape(x))), Push.none())
+    n_lanes = int(np.asarray(pushes.impulse).shape[0])
+    ctrl = ctrl if ctrl is not None else (default_controller(robot) if controller == "qp" else None)
+    pd = default_baseline(robot) if controller == "pd" else None
+    log, info = run_chunked(robot, controller, ref, pushes, control_every=control_every, ctrl=ctrl, pd=pd,
+                            progress=progress)
+    qp_failed = info.qp_failed if controller == "qp" else info["qp_failed"]
+    mu_sim = float(np.max(robot.mj_model.pair_friction[:, 0])) if robot.mj_model.npair else 1.0
+    out = outcome(log, tau_min=robot.tau_min, tau_max=robot.tau_max, mu_sim=mu_sim, mu_qp=robot.mu,
+                  qp_failed=qp_failed)
+    ref_np = _numpy(ref)
+    metrics = _behaviour_metrics(name, robot, log, ref_np, out, extra, dt)
+    metrics.update(out.summary())
+    return BehaviourResult(name=name, controller=controller, dt=dt, log=log,
+                           info=info if controller == "qp" else None, reference=ref_np, outcome=out,
+                           metrics=metrics, extra=extra, pushes=np.asarray(pushes.impulse)[:n_lanes])
+
+
+def _behaviour_metrics(name: str, robot: Robot, log: TickLog, ref: refs.Reference, out: Outcome, extra,
+                       dt: float) -> dict[str, float]:
+    """Behaviour-specific numbers (lane 0 for trajectories; all lanes for survival)."""
+    com, t = log.com, log.t[0]
+    z = log.qpos[..., 2]
+    m: dict[str, float] = {}
+    alive = out.survived
+    err = np.linalg.norm(com - ref.com[None], axis=-1)  # (batch, n_ticks)
+    m["com_rms_error"] = float(np.sqrt(np.nanmean(err[0] ** 2)))
+    m["com_max_error"] = float(np.nanmax(err[0]))
+    m["base_height_min"] = float(np.min(out.min_height))
+    if name in ("weight_shift", "walk"):
+        feet = body_positions(robot, log.qpos[0], robot.support_body_ids)
+        lifted = ref.contact < 0.5
+        ground_z = ref.feet[0, :, 2]
+        lift = np.where(lifted, feet[..., 2] - ground_z[None], -np.inf).max() if lifted.any() else 0.0
+        m["swing_lift_max"] = float(lift)
+        m["foot_track_rms"] = float(np.sqrt(np.nanmean(np.sum((feet - ref.feet) ** 2, axis=-1))))
+    if name == "walk":
+        plan = extra
+        moving = ref.com_vel[:, 0] > 1e-3
+        t0, t1 = t[np.argmax(moving)], t[len(moving) - 1 - np.argmax(moving[::-1])]
+        x = com[0, :, 0]
+        k0, k1 = int(np.argmax(moving)), int(len(moving) - 1 - np.argmax(moving[::-1]))
+        m["walk_speed_planned"] = float(plan.speed)
+        m["walk_distance"] = float(x[-1] - x[0])
+        m["walk_speed"] = float((x[k1] - x[k0]) / max(t1 - t0, 1e-9)) if alive[0] else 0.0
+    if name == "jump":
+        n_c = log.n_contacts[0]
+        m["flight_time"] = float(np.sum(n_c == 0) * dt)
+        z0 = z[0, 0]
+        m["jump_apex"] = float(np.max(z[0]) - z0) if alive[0] else 0.0
+        m["landed_upright"] = float(alive[0] and m["flight_time"] > 0)
+    return m
