@@ -5,6 +5,7 @@ An action layer is a small object with static structure and two pure functions::
     carry = layer.init(robot, d)                               # at reset
     out   = layer.apply(robot, d, carry, a, command)           # every control tick
     out.tau (nu,)   out.carry (same structure)   out.qp_status (int32, a wbqp_jax.Status code)
+    out.qp_failed (bool: the solve is not usable; the env penalizes it and never crashes)
 
 `per_substep` says whether `apply` runs at every physics substep (cheap laws such as joint PD) or
 once per policy step with τ held over the substeps (the QP cascade, "at the policy rate").
@@ -30,11 +31,13 @@ from wbqp_jax.control.baseline import JointPD
 
 @pytree_dataclass
 class LayerOutput:
-    """Torques for the next physics substeps, the layer's new carry and its solver status."""
+    """Torques for the next physics substeps, the layer's new carry, its solver status (a `Status`
+    code) and whether the solve counts as failed (penalized by the env's `qp_failure` term)."""
 
     tau: jax.Array
     carry: Any
     qp_status: jax.Array
+    qp_failed: jax.Array
 
 
 class ActionLayer(Protocol):
@@ -74,4 +77,5 @@ class JointPDLayer:
     ) -> LayerOutput:
         pd = self.pd.replace(q_ref=self.pd.q_ref + self.config.action_scale * action)
         tau = pd.torque(robot.mjx_model, d)
-        return LayerOutput(tau=tau, carry=carry, qp_status=jnp.asarray(Status.SOLVED, dtype=jnp.int32))
+        return LayerOutput(tau=tau, carry=carry, qp_status=jnp.asarray(Status.SOLVED, dtype=jnp.int32),
+                           qp_failed=jnp.zeros((), bool))

@@ -116,11 +116,13 @@ class PDConfig:
 class QPActionConfig:
     """The QP action layer: b_t = b_t^ref + scale_t · a_t for the controlled tasks (see action_layers).
 
-    Scales are in task-acceleration units: m/s² for the COM, rad/s² for the torso orientation.
+    Scales are in task-acceleration units: m/s² for the COM, rad/s² for the pelvis and torso
+    orientations; `foot_scale` (m/s², rad/s²) for the swing-foot offsets of the walking task.
     """
 
     com_scale: float = 2.0
     torso_scale: float = 4.0
+    foot_scale: float = 5.0
 
 
 @dataclasses.dataclass(frozen=True)

@@ -210,21 +210,20 @@ class HumanoidEnv:
             def substep(carry, _):
                 d, layer_carry = carry
                 out = self.layer.apply(r, d, layer_carry, action, command)
-                return (physics(d, out.tau), out.carry), (out.tau, out.qp_status)
+                return (physics(d, out.tau), out.carry), (out.tau, out.qp_status, out.qp_failed)
 
-            (d, layer_carry), (taus, statuses) = jax.lax.scan(
+            (d, layer_carry), (taus, statuses, fails) = jax.lax.scan(
                 substep, (d, info["layer"]), None, length=cfg.sim_substeps
             )
-            tau = taus[-1]
-            qp_status = jnp.max(statuses)
+            tau, qp_status, qp_failed = taus[-1], jnp.max(statuses), jnp.any(fails)
         else:
             out: LayerOutput = self.layer.apply(r, d, info["layer"], action, command)
-            tau, layer_carry, qp_status = out.tau, out.carry, out.qp_status
+            tau, layer_carry, qp_status, qp_failed = out.tau, out.carry, out.qp_status, out.qp_failed
             d = jax.lax.fori_loop(0, cfg.sim_substeps, lambda _, d: physics(d, tau), d)
 
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         fell = self._fallen(d) | ~finite
-        qp_failed = (qp_status != Status.SOLVED).astype(jnp.float32)
+        qp_failed = (qp_failed | ~jnp.all(jnp.isfinite(tau))).astype(jnp.float32)
 
         # named reward terms (unweighted), then weighted into metrics
         R = _quat_to_mat(d.qpos[3:7])

@@ -31,7 +31,7 @@ def make_layer(config: EnvConfig, robot: EnvRobot) -> ActionLayer:
     if config.action is ActionKind.QP:
         from envs.qp_layer import QPLayer  # imported lazily: it pulls in the whole QP stack
 
-        return QPLayer(robot, config.qp)
+        return QPLayer(robot, config.qp, config.task)
     raise ValueError(f"unknown action kind {config.action!r}; use one of {[a.value for a in ActionKind]}")
 
 

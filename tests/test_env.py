@@ -251,7 +251,8 @@ class _FailingLayer:
 
     def apply(self, robot, d, carry, action, command):
         tau = jnp.full(robot.nu, jnp.nan)
-        return LayerOutput(tau=tau, carry=carry + 1, qp_status=jnp.asarray(Status.MAX_ITER, jnp.int32))
+        return LayerOutput(tau=tau, carry=carry + 1, qp_status=jnp.asarray(Status.MAX_ITER, jnp.int32),
+                           qp_failed=jnp.ones((), bool))
 
 
 def test_failed_qp_is_penalized_and_never_crashes():
