@@ -106,13 +106,13 @@ and batch size), the state is carried between chunks, and the progress bar advan
 
 
 @functools.lru_cache(maxsize=32)
-def _compiled_chunk(robot: Robot, controller: str, ctrl: WholeBodyController | None, pd: JointPD | None,
-                    chunk: int, control_every: int):
+def _compiled_chunk(robot: Robot, controller: str, ctrl: WholeBodyController | None, chunk: int,
+                    control_every: int):
     """`jit(vmap(simulate))` of `chunk` ticks over a batch of lanes (state, policy state, push)."""
     if controller == "qp":
         policy = reference_policy(ctrl)
     else:
-        policy = pd.policy(robot.m)
+        policy = default_baseline(robot).policy(robot.m)
 
     def one(d, ps, ref, push):
         return simulate(robot, d, policy, ps, ref, n_ticks=chunk, control_every=control_every, push=push)
@@ -121,12 +121,15 @@ def _compiled_chunk(robot: Robot, controller: str, ctrl: WholeBodyController | N
 
 
 def run_chunked(robot: Robot, controller: str, ref: refs.Reference, pushes: Push, *, control_every: int,
-                ctrl: WholeBodyController | None = None, pd: JointPD | None = None, d0=None,
-                progress: Callable[[int], None] | None = None, chunk: int = CHUNK_TICKS):
+                ctrl: WholeBodyController | None = None, d0=None,
+                progress: Callable[[int], None] | None = None, chunk: int = CHUNK_TICKS,
+                base_vel_noise: float = 0.0, seed: int = 0):
     """Simulate `ref` on every lane of the batched `pushes`, `chunk` ticks per compiled call.
 
-    Returns numpy `(log, info)` with leading axes (lane, tick). `progress(k)` is called with the
-    number of ticks just finished.
+    Lanes after the first start with a random floating-base linear velocity of standard deviation
+    `base_vel_noise` m/s (a robustness spread; lane 0 is always unperturbed). Returns numpy
+    `(log, info)` with leading axes (lane, tick). `progress(k)` is called with the number of ticks
+    just finished.
     """
     n = ref.n_ticks
     lanes = int(np.asarray(pushes.impulse).shape[0])
@@ -134,9 +137,13 @@ def run_chunked(robot: Robot, controller: str, ref: refs.Reference, pushes: Push
     pad = n_chunks * chunk - n
     # pad by holding the last tick's reference (those ticks are simulated, then dropped)
     ref_p = jax.tree_util.tree_map(lambda x: jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]), ref)
-    fn = _compiled_chunk(robot, controller, ctrl, pd, chunk, control_every)
+    fn = _compiled_chunk(robot, controller, ctrl, chunk, control_every)
     d0 = initial_data(robot) if d0 is None else d0
     d = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (lanes, *jnp.shape(x))), d0)
+    if base_vel_noise > 0 and lanes > 1:
+        dv = np.random.default_rng(seed).normal(0.0, base_vel_noise, (lanes, 3))
+        dv[0] = 0.0
+        d = d.replace(qvel=d.qvel.at[:, 0:3].add(jnp.asarray(dv, d.qvel.dtype)))
     ps0 = ctrl.init(d0) if controller == "qp" else jnp.zeros((), d0.qpos.dtype)
     ps = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (lanes, *jnp.shape(x))), ps0)
     logs, infos = [], []
@@ -183,11 +190,12 @@ def body_positions(robot: Robot, qpos: np.ndarray, bodies: tuple[int, ...]) -> n
 def run_behaviour(name: str, robot: Robot, *, controller: str = "qp", batch: int = 1,
                   control_every: int = CONTROL_EVERY, pushes: Push | None = None,
                   duration: float | None = None, ctrl: WholeBodyController | None = None,
-                  progress: Callable[[int], None] | None = None) -> BehaviourResult:
+                  progress: Callable[[int], None] | None = None, base_vel_noise: float = 0.05) -> BehaviourResult:
     """Run behaviour `name` with `controller` ("qp" or "pd") on `batch` lanes.
 
-    Lanes differ only by their push (the `push` behaviour spreads `batch` directions; pass `pushes`,
-    a batched `Push`, to choose them). `duration` truncates the schedule (seconds).
+    Lanes differ by their push (the `push` behaviour spreads `batch` directions; pass `pushes`, a
+    batched `Push`, to choose them) and, for behaviours without a push, by a random initial base
+    velocity of `base_vel_noise` m/s (lane 0 unperturbed). `duration` truncates the schedule (seconds).
     """
     if name not in BEHAVIOURS:
         raise ValueError(f"unknown behaviour {name!r}; choose from {sorted(BEHAVIOURS)}")
@@ -210,9 +218,9 @@ def run_behaviour(name: str, robot: Robot, *, controller: str = "qp", batch: int
         pushes = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch, *jnp.shape(x))), Push.none())
     n_lanes = int(np.asarray(pushes.impulse).shape[0])
     ctrl = ctrl if ctrl is not None else (default_controller(robot) if controller == "qp" else None)
-    pd = default_baseline(robot) if controller == "pd" else None
-    log, info = run_chunked(robot, controller, ref, pushes, control_every=control_every, ctrl=ctrl, pd=pd,
-                            progress=progress)
+    noise = base_vel_noise if spec.pushes is None and np.all(np.asarray(pushes.impulse) == 0) else 0.0
+    log, info = run_chunked(robot, controller, ref, pushes, control_every=control_every, ctrl=ctrl,
+                            progress=progress, base_vel_noise=noise)
     qp_failed = info.qp_failed if controller == "qp" else info["qp_failed"]
     mu_sim = float(np.max(robot.mj_model.pair_friction[:, 0])) if robot.mj_model.npair else 1.0
     out = outcome(log, tau_min=robot.tau_min, tau_max=robot.tau_max, mu_sim=mu_sim, mu_qp=robot.mu,
