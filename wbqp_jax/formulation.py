@@ -62,6 +62,7 @@ __all__ = [
     "contact_force_map",
     "residuals",
     "scale_rows",
+    "scale_variables",
 ]
 
 
@@ -659,4 +660,17 @@ def scale_rows(qp: QP) -> QP:
     if qp.C is not None and qp.C.shape[0] > 0:
         s = norms(qp.C)
         out.update(C=qp.C / s[:, None], l=qp.l / s, u=qp.u / s)
+    return qp.replace(**out)
+
+
+def scale_variables(qp: QP, D: jax.Array) -> QP:
+    """The same problem in `x̃ = x / D` (D > 0, elementwise): `P̃ = D P D`, `q̃ = D q`, `Ã = A D`, `C̃ = C D`,
+    `l̃b = lb / D`, `ũb = ub / D`. A solution maps back by `x = D x̃`."""
+    out = dict(P=qp.P * D[:, None] * D[None, :], q=qp.q * D)
+    if qp.A is not None:
+        out["A"] = qp.A * D[None, :]
+    if qp.C is not None:
+        out["C"] = qp.C * D[None, :]
+    if qp.lb is not None:
+        out.update(lb=qp.lb / D, ub=qp.ub / D)
     return qp.replace(**out)

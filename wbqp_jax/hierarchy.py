@@ -63,10 +63,11 @@ from wbqp_jax.formulation import (
     reduced_level_qp,
     residuals,
     scale_rows,
+    scale_variables,
 )
 from wbqp_jax.qp.problem import QP, Solution, Status
 from wbqp_jax.qp.solve import solve_qp
-from wbqp_jax.qp.solvers import ADMM, InteriorPoint
+from wbqp_jax.qp.solvers import ADMM, Implicit, InteriorPoint, Relaxed
 
 __all__ = [
     "Formulation",
@@ -103,6 +104,7 @@ class Stack:
       pinning: `Pinning.BAND` (default) or `Pinning.EQUALITY`.
       warm_start: warm start level k from level k−1's solution.
       task_tol: a level whose weighted RMS task error exceeds this is reported as not `met`.
+      diff: how each level solve is differentiated (`Implicit()` default, or `Relaxed(mu)`).
     """
 
     levels: tuple[tuple[Any, ...], ...]
@@ -114,6 +116,7 @@ class Stack:
     pinning: Pinning = Pinning.BAND
     warm_start: bool = True
     task_tol: float = 1e-2
+    diff: Implicit | Relaxed | None = None
 
     def __post_init__(self) -> None:
         levels = tuple(tuple(level) if isinstance(level, (tuple, list)) else (level,) for level in self.levels)
@@ -335,18 +338,20 @@ def solve_hierarchy(
       and `weights`, including the paths through the pinned `b*` of higher levels.
     """
     p = _prepare(stack, terms, tasks, weights, layout)
-    layout, J, b, w, rterms, dtype = p.layout, p.J, p.b, p.w, p.rterms, p.dtype
+    layout, J, b, w, rterms, dtype, D = p.layout, p.J, p.b, p.w, p.rterms, p.dtype, p.D
     K, M = stack.n_levels, J.shape[0]
     build, level_rows, reg_arr = p.build, p.level_rows, p.reg_arr
 
     def level(carry: _Carry, inputs, warm: bool):
-        rows, reg_w = inputs
+        rows, reg_w, bad = inputs
         qp = build(rows, carry.pinned, carry.b_star, reg_w)
-        sol = solve_qp(qp, solver=stack.solver, warm_start=carry.sol if warm else None)
-        ok = _accept(sol, stack.pin_tol)
-        # A rejected level keeps the previous solution (x and duals) and pins nothing new.
+        sol = solve_qp(qp, solver=stack.solver, warm_start=carry.sol if warm else None, diff=stack.diff)
+        sol = sol.replace(status=jnp.where(bad, jnp.int32(Status.NUMERICAL_ERROR), sol.status))
+        ok = _accept(sol, stack.pin_tol) & ~bad
+        # A rejected level keeps the previous solution (x and duals) and pins nothing new. The carried
+        # solution is in the solver's scaled variables x̃ = x / D (warm starts stay consistent).
         kept = _select(ok, sol.replace(x=jnp.nan_to_num(sol.x)), carry.sol)
-        achieved = J @ _variables(stack, layout, rterms, kept.x).qdd
+        achieved = J @ _variables(stack, layout, rterms, D * kept.x).qdd
         new_rows = (rows > 0) & (w > 0) & ok
         r = achieved - b
         task_error = jnp.sqrt(jnp.sum(rows * w * r * r) / jnp.maximum(jnp.sum(rows * w), jnp.finfo(dtype).tiny))
@@ -365,18 +370,18 @@ def solve_hierarchy(
     # Level 0 is solved cold (nothing to reuse yet); its "previous solution" is the free-fall fallback.
     qp0 = build(level_rows[0], jnp.zeros((M,), bool), jnp.zeros((M,), dtype), reg_arr[0])
     carry = _Carry(
-        sol=_zero_solution(qp0, _free_fall(layout, terms, stack.formulation)),
+        sol=_zero_solution(qp0, _free_fall(layout, terms, stack.formulation) / D),
         b_star=jnp.zeros((M,), dtype),
         pinned=jnp.zeros((M,), bool),
     )
-    carry, out0 = level(carry, (level_rows[0], reg_arr[0]), warm=False)
+    carry, out0 = level(carry, (level_rows[0], reg_arr[0], p.level_bad[0]), warm=False)
     outs = jax.tree_util.tree_map(lambda a: a[None], out0)
     if K > 1:
         carry, rest = jax.lax.scan(
-            lambda c, xs: level(c, xs, warm=stack.warm_start), carry, (level_rows[1:], reg_arr[1:])
+            lambda c, xs: level(c, xs, warm=stack.warm_start), carry, (level_rows[1:], reg_arr[1:], p.level_bad[1:])
         )
         outs = jax.tree_util.tree_map(lambda a, r: jnp.concatenate([a, r]), outs, rest)
-    return _finish(stack, layout, terms, rterms, carry.sol.x, J, p.row_level, p.sizes, outs)
+    return _finish(stack, layout, terms, rterms, D * carry.sol.x, J, p.row_level, p.sizes, outs)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -391,7 +396,10 @@ class _Prepared:
     dtype: Any
     level_rows: jax.Array  # (K, M) 1 on the objective rows of level k
     reg_arr: jax.Array  # (K, 3) (ρ_τ, ρ_q, ρ_λ) of level k
-    build: Any  # (rows, pinned, b_star, reg_w) -> QP
+    level_bad: jax.Array  # (K,) bool: the level's task terms hold non-finite values
+    D: jax.Array  # (n,) variable scaling x = D x̃ of the solved problems
+    build_x: Any  # (rows, pinned, b_star, reg_w) -> row-scaled QP in x
+    build: Any  # (rows, pinned, b_star, reg_w) -> row- and variable-scaled QP in x̃
 
 
 def _prepare(stack, terms, tasks, weights, layout) -> _Prepared:
@@ -399,21 +407,53 @@ def _prepare(stack, terms, tasks, weights, layout) -> _Prepared:
     J, b, w, row_level, sizes = _gather(stack, tasks, weights, layout.n_v)
     dtype = jnp.result_type(terms.H, J)
     K = stack.n_levels
+    # Non-finite task rows would poison every level (all rows appear in every level's QP with weight 0
+    # outside their own): zero them and flag their level instead.
+    row_ok = jnp.isfinite(b) & jnp.all(jnp.isfinite(J), axis=1) & jnp.isfinite(w)
+    J = jnp.where(row_ok[:, None], J, 0.0)
+    b, w = jnp.where(row_ok, b, 0.0), jnp.where(row_ok, w, 0.0)
+    level_bad = jnp.stack([jnp.any(~row_ok[row_level == k]) for k in range(K)])
     rterms = reduce_terms(layout, terms) if stack.formulation is Formulation.REDUCED else None
     eps = jnp.asarray(stack.pin_tol, dtype)
+    D = _variable_scale(stack, layout, terms, dtype)
     # Per-level structure as constant arrays, so that levels 1..K-1 share one compiled solve in a scan:
     # the objective rows of level k and its regularization weights (ρ_τ, ρ_q, ρ_λ).
     level_rows = jnp.asarray(row_level[None, :] == np.arange(K)[:, None], dtype)
     regs = [stack.reg] * (K - 1) + [_add_reg(stack.reg, stack.reg_final)]
     reg_arr = jnp.asarray([[r.tau, r.qdd, r.lam] for r in regs], dtype)
 
-    def build(rows, pinned, b_star, reg_w):
+    def build_x(rows, pinned, b_star, reg_w):
         pins = Pins(J=J, b=jnp.where(pinned, b_star, 0.0), tol=jnp.where(pinned, eps, jnp.inf))
         qp = _level_qp(stack, layout, terms, rterms, Objective(J=J, b=b, w=rows * w), pins, Regularization())
         P_reg, q_reg = _reg_terms(stack, layout, rterms, reg_w, dtype)
         return scale_rows(qp.replace(P=qp.P + P_reg, q=qp.q + q_reg))
 
-    return _Prepared(layout, J, b, w, row_level, sizes, rterms, dtype, level_rows, reg_arr, build)
+    def build(rows, pinned, b_star, reg_w):
+        return scale_rows(scale_variables(build_x(rows, pinned, b_star, reg_w), D))
+
+    return _Prepared(layout, J, b, w, row_level, sizes, rterms, dtype, level_rows, reg_arr, level_bad, D, build_x, build)
+
+
+def _variable_scale(stack: Stack, layout: Layout, terms: Any, dtype) -> jax.Array:
+    """Typical magnitudes D of the variables, so the solver works on x̃ = x / D of order one.
+
+    Forces scale with the weight the supports carry, ‖bias‖∞ over the unactuated rows (≈ m g standing):
+    F_s ~ that / N_S, λ ~ that / (N_S N_P); torques with ‖tau_max‖∞ / 10; accelerations are O(1). The
+    minimizer does not depend on D (an exact change of variables), so D carries no gradient.
+    """
+    L = layout
+    un = np.asarray(L.unactuated, dtype=int)
+    load = jnp.maximum(jnp.max(jnp.abs(terms.bias[un]), initial=0.0), 1.0) if un.size else jnp.ones((), dtype)
+    s_F = jnp.maximum(load / max(L.n_s, 1), 1.0)
+    s_lam = jnp.maximum(s_F / max(L.n_p, 1), 1.0)
+    lim = jnp.where(jnp.isfinite(terms.tau_max), jnp.abs(terms.tau_max), 0.0)
+    s_tau = jnp.maximum(jnp.max(lim, initial=0.0) / 10.0, 1.0)
+    parts = [jnp.ones((L.n_v,), dtype), jnp.full((L.n_lam,), s_lam, dtype)]
+    if stack.formulation is Formulation.FULL:
+        parts = [jnp.full((L.n_j,), s_tau, dtype), parts[0], jnp.full((L.n_F,), s_F, dtype), parts[1]]
+    D = jnp.concatenate(parts).astype(dtype)
+    # A non-finite state (NaN terms) must not turn the scaling itself into NaN.
+    return jax.lax.stop_gradient(jnp.where(jnp.isfinite(D), D, 1.0))
 
 
 def level_problem(
@@ -434,7 +474,7 @@ def level_problem(
     M = p.J.shape[0]
     b_star = jnp.concatenate([jnp.asarray(pinned[c], p.dtype) for c in range(k)] + [jnp.zeros((M - sum(p.sizes[:k]),), p.dtype)])
     is_pinned = jnp.asarray(p.row_level < k) & (p.w > 0)
-    return p.build(p.level_rows[k], is_pinned, b_star, p.reg_arr[k])
+    return p.build_x(p.level_rows[k], is_pinned, b_star, p.reg_arr[k])
 
 
 def level_variables(stack: Stack, terms: Any, x: jax.Array, layout: Layout | None = None) -> Variables:
@@ -498,9 +538,9 @@ def solve_weighted(
         raise ValueError(f"level_weights must have {K} entries, got shape {omega.shape}")
     reg = _add_reg(stack.reg, stack.reg_final)
     qp = scale_rows(_level_qp(stack, layout, terms, rterms, Objective(J=J, b=b, w=omega[row_level] * w), None, reg))
-    sol = solve_qp(qp, solver=stack.solver)
-    ok = _accept(sol, stack.pin_tol)
-    x = jnp.where(ok, jnp.nan_to_num(sol.x), _free_fall(layout, terms, stack.formulation))
+    sol = solve_qp(scale_rows(scale_variables(qp, p.D)), solver=stack.solver, diff=stack.diff)
+    ok = _accept(sol, stack.pin_tol) & ~jnp.any(p.level_bad)
+    x = jnp.where(ok, p.D * jnp.nan_to_num(sol.x), _free_fall(layout, terms, stack.formulation))
     achieved = J @ _variables(stack, layout, rterms, x).qdd
     r = achieved - b
     level_rows = jnp.asarray(row_level[None, :] == np.arange(K)[:, None], dtype)

@@ -1,0 +1,259 @@
+"""The strict-priority hierarchy on the embedded humanoid (MJX terms and the library's tasks)."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from _hierarchy_fixtures import humanoid_cascade_inputs, humanoid_cascade_setup, reference_solve
+from wbqp_jax.formulation import Layout, residuals
+from wbqp_jax.hierarchy import Formulation, Stack, level_problem, level_variables, solve_hierarchy, solve_weighted
+from wbqp_jax.qp.problem import Status
+from wbqp_jax.qp.solvers import InteriorPoint
+
+DOUBLE, LEFT_ONLY, FLIGHT = (1.0, 1.0), (1.0, 0.0), (0.0, 0.0)
+
+
+class Cascade:
+    """The 4-level stack with compiled inputs / solve functions shared by the tests of this module."""
+
+    def __init__(self):
+        self.robot, self.tasks, self.levels = humanoid_cascade_setup()
+        self.stack = Stack(self.levels)
+        m = self.robot.mj_model
+        self.qpos0 = jnp.asarray(m.key_qpos[0])
+        rng = np.random.default_rng(0)
+        self.qvel0 = jnp.asarray(0.05 * rng.standard_normal(m.nv))
+        self.offsets = dict(
+            com=jnp.asarray([0.3, -0.2, 0.5]),
+            angular_momentum=jnp.asarray([0.5, -0.3, 0.2]),
+            pelvis=jnp.asarray([0.5, 0.2, -0.3]),
+            swing=jnp.asarray([0.0, 0.0, 0.0, 0.1, 0.0, 1.0]),
+            posture=jnp.asarray(rng.standard_normal(30)),
+        )
+        robot, tasks = self.robot, self.tasks
+        self.inputs = jax.jit(
+            lambda qpos, qvel, active, offsets: humanoid_cascade_inputs(robot, tasks, qpos, qvel, active, offsets)
+        )
+        self.solve = jax.jit(lambda terms, tt, w: solve_hierarchy(self.stack, terms, tt, w))
+        self.weighted = jax.jit(lambda terms, tt, w: solve_weighted(self.stack, terms, tt, weights=w))
+        self.traces = 0
+
+    def centroidal(self):
+        from mujoco import mjx
+
+        from wbqp_jax import dynamics as dyn
+
+        m = self.robot.m
+        d = dyn.forward_terms(m, mjx.make_data(m).replace(qpos=self.qpos0, qvel=self.qvel0))
+        return dyn.centroidal(self.robot, m, d)
+
+    def problem(self, active, offsets=None):
+        return self.inputs(self.qpos0, self.qvel0, jnp.asarray(active), self.offsets if offsets is None else offsets)
+
+
+@pytest.fixture(scope="module")
+def cascade():
+    return Cascade()
+
+
+def _check_physical(c: Cascade, terms, s, active):
+    L = Layout.from_terms(terms)
+    dyn, wrench = residuals(L, terms, s)
+    assert float(jnp.max(jnp.abs(dyn))) < 1e-8 and float(jnp.max(jnp.abs(wrench))) < 1e-8
+    assert float(s.dynamics_residual) < 1e-8
+    assert np.all(np.asarray(s.tau) >= np.asarray(terms.tau_min) - 1e-7)
+    assert np.all(np.asarray(s.tau) <= np.asarray(terms.tau_max) + 1e-7)
+    assert np.all(np.asarray(s.lam) >= -1e-7)
+    for i, a in enumerate(active):
+        if a == 0.0:
+            assert np.all(np.asarray(s.lam[i]) == 0.0) and np.all(np.asarray(s.F_s[i]) == 0.0)
+
+
+@pytest.mark.parametrize("active", [DOUBLE, LEFT_ONLY, FLIGHT], ids=["double", "single", "flight"])
+def test_contact_states_solve_and_are_physical(cascade, active):
+    terms, tt, w = cascade.problem(active)
+    s = cascade.solve(terms, tt, w)
+    assert np.all(np.asarray(s.status) == Status.SOLVED), s.status
+    assert not np.any(np.asarray(s.fallback))
+    _check_physical(cascade, terms, s, active)
+    # every level's achieved acceleration stays within the band of what it achieved itself (rows of
+    # weight 0, e.g. the swing foot in double support, are not pinned)
+    for k in range(4):
+        live = _row_weights(cascade.stack.levels[k], tt, w) > 0
+        drift = jnp.abs(s.achieved[k] - s.pinned[k])[live]
+        assert float(jnp.max(drift, initial=0.0)) <= cascade.stack.pin_tol + 1e-8
+    if active == DOUBLE:
+        # standing: the feet carry the weight (54.6 kg) and the contact level is essentially met
+        assert 0.9 * 54.6 * 9.81 < float(jnp.sum(s.F_s[:, 5])) < 1.5 * 54.6 * 9.81
+        assert bool(s.met[0])
+    if active == FLIGHT:
+        # no support: the COM falls at g whatever the COM task asks (it cannot be met) ...
+        cen = cascade.centroidal()
+        com_acc = np.asarray(s.achieved[1][:3] + cen.dJ_com_qd)
+        np.testing.assert_allclose(com_acc, [0.0, 0.0, -9.81], atol=1e-6)
+        assert not bool(s.met[1])
+        # ... and the centroidal angular momentum rate is zero (no external moment about the COM)
+        np.testing.assert_allclose(np.asarray(s.achieved[1][3:] + cen.dA_qd[:3]), 0.0, atol=1e-6)
+
+
+def test_strict_priority_vs_weighted_leak(cascade):
+    """Perturbing levels 2 and 3 leaves levels 0 and 1 within the band; the weighted sum leaks."""
+    terms, tt, w = cascade.problem(LEFT_ONLY)
+    off2 = dict(cascade.offsets)
+    off2["pelvis"] = off2["pelvis"] + jnp.asarray([3.0, -2.0, 1.0])
+    off2["swing"] = off2["swing"] + jnp.asarray([1.0, 0.0, -1.0, 2.0, -1.0, 3.0])
+    off2["posture"] = off2["posture"] + 5.0
+    terms2, tt2, w2 = cascade.problem(LEFT_ONLY, off2)
+    a, b = cascade.solve(terms, tt, w), cascade.solve(terms2, tt2, w2)
+    assert np.all(np.asarray(a.status) == Status.SOLVED) and np.all(np.asarray(b.status) == Status.SOLVED)
+    eps = cascade.stack.pin_tol
+    for k in (0, 1):
+        np.testing.assert_allclose(a.pinned[k], b.pinned[k], atol=1e-9)  # higher levels never see the change
+        live = _row_weights(cascade.stack.levels[k], tt, w) > 0
+        assert float(jnp.max(jnp.abs(a.achieved[k] - b.achieved[k])[live])) <= 2 * eps + 1e-8
+    assert float(jnp.max(jnp.abs(a.achieved[3] - b.achieved[3]))) > 1.0  # the perturbation did act
+
+    wa, wb = cascade.weighted(terms, tt, w), cascade.weighted(terms2, tt2, w2)
+    assert np.all(np.asarray(wa.status) == Status.SOLVED) and np.all(np.asarray(wb.status) == Status.SOLVED)
+    leak = max(
+        float(jnp.max(jnp.abs(wa.achieved[k] - wb.achieved[k])[_row_weights(cascade.stack.levels[k], tt, w) > 0]))
+        for k in (0, 1)
+    )
+    assert leak > 100 * eps, leak
+
+
+def test_levels_match_independent_solves(cascade):
+    """Each level's achieved b*_k equals J_k qdd of the same level QP solved by Clarabel, and the final
+    solution equals Clarabel's solution of the last level (unique thanks to the regularization)."""
+    terms, tt, w = cascade.problem(LEFT_ONLY)
+    s = cascade.solve(terms, tt, w)
+    stack = cascade.stack
+    for k in range(stack.n_levels):
+        level = stack.levels[k]
+        J = jnp.concatenate([tt[_name(t)].J for t in level])
+        b = jnp.concatenate([tt[_name(t)].b for t in level])
+        wk = jnp.concatenate([jnp.broadcast_to(w.get(_name(t), 1.0), tt[_name(t)].b.shape) for t in level])
+        qp = level_problem(stack, terms, tt, k, s.pinned[:k], w)
+        v = level_variables(stack, terms, jnp.asarray(reference_solve(qp, "clarabel", tol=1e-10)))
+        ref = J @ v.qdd
+        # the same optimal task cost and the same achieved image J_k qdd
+        cost = lambda a: float(0.5 * jnp.sum(wk * (a - b) ** 2))  # noqa: E731
+        np.testing.assert_allclose(cost(s.pinned[k]), cost(ref), rtol=1e-4, atol=1e-8)
+        np.testing.assert_allclose(s.pinned[k], ref, atol=1e-4 * max(1.0, float(jnp.max(jnp.abs(ref)))))
+    np.testing.assert_allclose(s.tau, v.tau, atol=1e-3, rtol=1e-4)
+    np.testing.assert_allclose(s.qdd, v.qdd, atol=1e-4, rtol=1e-4)
+    np.testing.assert_allclose(s.F_s, v.F_s, atol=1e-3, rtol=1e-4)
+
+
+def _name(t):
+    return t if isinstance(t, str) else t.name
+
+
+def _row_weights(level, tt, w):
+    return np.concatenate([np.broadcast_to(np.asarray(w.get(_name(t), 1.0)), tt[_name(t)].b.shape) for t in level])
+
+
+def test_full_formulation_gives_same_answer(cascade):
+    terms, tt, w = cascade.problem(DOUBLE)
+    full = Stack(cascade.levels, formulation=Formulation.FULL)
+    sf = jax.jit(lambda t, x, y: solve_hierarchy(full, t, x, y))(terms, tt, w)
+    sr = cascade.solve(terms, tt, w)
+    assert np.all(np.asarray(sf.status) == Status.SOLVED)
+    np.testing.assert_allclose(sf.tau, sr.tau, atol=1e-3, rtol=1e-4)
+    np.testing.assert_allclose(sf.qdd, sr.qdd, atol=1e-4, rtol=1e-4)
+    for k in range(4):
+        np.testing.assert_allclose(sf.achieved[k], sr.achieved[k], atol=1e-4)
+
+
+def test_vmapped_mixed_contact_states(cascade):
+    actives = jnp.asarray([DOUBLE, LEFT_ONLY, FLIGHT, (0.0, 1.0)])
+    qpos = jnp.broadcast_to(cascade.qpos0, (4, cascade.qpos0.shape[0]))
+    qvel = jnp.broadcast_to(cascade.qvel0, (4, cascade.qvel0.shape[0]))
+    batched = jax.jit(jax.vmap(lambda q, v, a: cascade.solve(*humanoid_cascade_inputs(
+        cascade.robot, cascade.tasks, q, v, a, cascade.offsets))))
+    sb = batched(qpos, qvel, actives)
+    assert sb.tau.shape == (4, 30) and sb.status.shape == (4, 4)
+    for i in range(4):
+        terms, tt, w = cascade.problem(tuple(np.asarray(actives[i])))
+        s1 = cascade.solve(terms, tt, w)
+        np.testing.assert_allclose(sb.tau[i], s1.tau, atol=1e-6)
+        np.testing.assert_array_equal(sb.status[i], s1.status)
+        lane = jax.tree_util.tree_map(lambda a: a[i], sb)
+        _check_physical(cascade, terms, lane, tuple(np.asarray(actives[i])))
+
+
+def test_new_targets_do_not_retrace(cascade):
+    count = {"n": 0}
+
+    def f(terms, tt, w):
+        count["n"] += 1
+        return solve_hierarchy(cascade.stack, terms, tt, w)
+
+    g = jax.jit(f)
+    for scale in (1.0, 2.0, -1.0):
+        off = {k: v * scale for k, v in cascade.offsets.items()}
+        g(*cascade.problem(DOUBLE, off)).tau.block_until_ready()
+    g(*cascade.problem(FLIGHT)).tau.block_until_ready()
+    assert count["n"] == 1
+
+
+def test_failed_level_falls_back_without_nan(cascade):
+    """A level whose inputs are NaN is rejected: flagged, the previous level's solution is kept, the
+    other levels are unaffected, and nothing returned is NaN."""
+    terms, tt, w = cascade.problem(DOUBLE)
+    good = cascade.solve(terms, tt, w)
+    bad_posture = {**tt, "posture": tt["posture"].replace(b=tt["posture"].b.at[3].set(jnp.nan))}
+    s = cascade.solve(terms, bad_posture, w)
+    np.testing.assert_array_equal(np.asarray(s.fallback), [False, False, False, True])
+    assert int(s.status[3]) == Status.NUMERICAL_ERROR and not bool(s.ok)
+    for k in range(3):
+        np.testing.assert_allclose(s.pinned[k], good.pinned[k], atol=1e-9)
+    # the final answer is level 2's solution: finite, consistent, and within the upper levels' bands
+    assert np.all(np.isfinite(np.asarray(s.tau)))
+    assert float(s.dynamics_residual) < 1e-8
+    live = _row_weights(cascade.stack.levels[1], tt, w) > 0
+    assert float(jnp.max(jnp.abs(s.achieved[1] - good.pinned[1])[live])) <= cascade.stack.pin_tol + 1e-8
+
+    # NaN in the level-0 task: every level still solves the remaining ones; level 0 is flagged
+    bad_contact = {**tt, "contact_left": tt["contact_left"].replace(J=tt["contact_left"].J.at[0, 0].set(jnp.nan))}
+    s = cascade.solve(terms, bad_contact, w)
+    assert bool(s.fallback[0]) and np.all(np.isfinite(np.asarray(s.tau)))
+
+    # NaN in the robot terms: zeros, flagged, never NaN
+    bad = terms.replace(H=terms.H.at[0, 0].set(jnp.nan))
+    s = cascade.solve(bad, tt, w)
+    for name in ("tau", "qdd", "F_s", "lam"):
+        assert np.all(np.isfinite(np.asarray(getattr(s, name)))), name
+    assert np.all(np.asarray(s.status) == Status.NUMERICAL_ERROR)
+    assert np.all(np.asarray(s.fallback))
+
+
+def test_iteration_cap_is_reported(cascade):
+    """With 2 iterations per level no level converges: each is either rejected (fallback) or accepted only
+    as a feasible MAX_ITER point; the answer stays finite and dynamically consistent."""
+    terms, tt, w = cascade.problem(DOUBLE)
+    capped = Stack(cascade.levels, solver=InteriorPoint(max_iter=2))
+    s = jax.jit(lambda t, x, y: solve_hierarchy(capped, t, x, y))(terms, tt, w)
+    status, fb = np.asarray(s.status), np.asarray(s.fallback)
+    assert np.all(status != Status.SOLVED)
+    accepted = ~fb
+    assert np.all(status[accepted] == Status.MAX_ITER)
+    assert np.all(np.asarray(s.primal_residual)[accepted] <= capped.pin_tol)
+    # accepted MAX_ITER points satisfy the (row-scaled) constraints to pin_tol, not to solver tolerance
+    assert np.all(np.isfinite(np.asarray(s.tau))) and float(s.dynamics_residual) < 1e-3
+
+
+def test_bad_inputs_raise(cascade):
+    terms, tt, w = cascade.problem(DOUBLE)
+    missing = {k: v for k, v in tt.items() if k != "com"}
+    with pytest.raises(KeyError, match="com"):
+        solve_hierarchy(cascade.stack, terms, missing, w)
+    with pytest.raises(KeyError, match="unknown tasks"):
+        solve_hierarchy(cascade.stack, terms, tt, {"nope": 1.0})
+    with pytest.raises(ValueError, match="unique"):
+        Stack((("a", "b"), ("a",)))
+    with pytest.raises(ValueError, match="J must be"):
+        solve_hierarchy(cascade.stack, terms, {**tt, "com": tt["com"].replace(J=tt["com"].J[:, :-1])}, w)

@@ -1,0 +1,87 @@
+"""Gradients through the cascade (vs central finite differences) on a small synthetic robot."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from _hierarchy_fixtures import synthetic_terms
+from wbqp_jax.hierarchy import Stack, solve_hierarchy
+from wbqp_jax.qp.problem import Status
+from wbqp_jax.qp.solvers import InteriorPoint
+from wbqp_jax.tasks import TaskTerms
+
+N_J = 10
+LEVELS = (("contact_0",), ("com",), ("posture",))  # support 1 is active but carries no task
+
+
+@pytest.fixture(scope="module")
+def setup():
+    t = synthetic_terms(21, n_j=N_J, mu=0.5)
+    # tight torque limits so that some are active at the solution
+    t = t.replace(tau_min=t.tau_min * 0.3, tau_max=t.tau_max * 0.3)
+    rng = np.random.default_rng(3)
+    nv = N_J + 6
+    J_com = np.zeros((3, nv))
+    J_com[:, 6:] = rng.standard_normal((3, N_J))
+    tasks = {
+        "contact_0": TaskTerms(J=t.J_s[0], b=jnp.zeros(6)),
+        "com": TaskTerms(J=jnp.asarray(J_com), b=jnp.asarray([0.5, -0.3, 1.0])),
+        "posture": TaskTerms(J=jnp.eye(nv)[6:], b=jnp.asarray(rng.standard_normal(N_J) * 2.0)),
+    }
+    stack = Stack(LEVELS, solver=InteriorPoint(tol=1e-11, max_iter=100), pin_tol=1e-6)
+    c = jnp.asarray(rng.standard_normal(N_J))
+
+    def loss(bs, terms):
+        tt = {k: v.replace(b=bs[k]) for k, v in tasks.items()}
+        s = solve_hierarchy(stack, terms, tt)
+        return jnp.dot(c, s.tau) + 0.1 * jnp.sum(s.lam**2) * 1e-3, s
+
+    f = jax.jit(lambda bs, terms: loss(bs, terms)[0])
+    g = jax.jit(jax.grad(lambda bs, terms: loss(bs, terms)[0]))
+    sol = jax.jit(lambda bs, terms: loss(bs, terms)[1])
+    bs = {k: v.b for k, v in tasks.items()}
+    return t, bs, f, g, sol
+
+
+def test_active_sets_are_exercised(setup):
+    t, bs, f, g, sol = setup
+    s = sol(bs, t)
+    assert np.all(np.asarray(s.status) == Status.SOLVED)
+    at_bound = np.minimum(np.abs(s.tau - t.tau_max), np.abs(s.tau - t.tau_min)) < 1e-6
+    assert at_bound.sum() >= 1, "no torque bound active: the test would not exercise them"
+    lam = np.asarray(s.lam).ravel()
+    assert np.sum(lam < 1e-6) >= 1 and np.sum(lam > 1e-3) >= 1, "no friction bound active"
+    # the com level is met (so its target reaches tau through its pins), posture is not (limits)
+    assert float(s.task_error[1]) < 1e-3 and float(s.task_error[2]) > 1e-1
+
+
+def test_gradient_matches_finite_differences(setup):
+    t, bs, f, g, sol = setup
+    grad = g(bs, t)
+    h = 1e-6
+    for name in ("contact_0", "com", "posture"):
+        for i in range(bs[name].shape[0]):
+            e = jnp.zeros_like(bs[name]).at[i].set(h)
+            plus = {**bs, name: bs[name] + e}
+            minus = {**bs, name: bs[name] - e}
+            fd = (f(plus, t) - f(minus, t)) / (2 * h)
+            an = grad[name][i]
+            assert abs(float(an - fd)) <= 1e-4 * max(1.0, abs(float(fd))), (name, i, float(an), float(fd))
+    # the upper levels' targets reach tau only through the pinned b* of lower levels: nonzero gradients
+    assert float(jnp.max(jnp.abs(grad["com"]))) > 1e-3
+    assert float(jnp.max(jnp.abs(grad["contact_0"]))) > 1e-3
+
+
+def test_gradient_with_respect_to_terms_is_finite(setup):
+    t, bs, f, g, sol = setup
+    gt = jax.jit(jax.grad(lambda terms: f(bs, terms)))(t)
+    for name in ("H", "bias", "J_s", "X"):
+        assert np.all(np.isfinite(np.asarray(getattr(gt, name))))
+    # directional check on the bias (gravity) direction
+    d = jnp.asarray(np.random.default_rng(5).standard_normal(t.bias.shape))
+    h = 1e-6
+    fd = (f(bs, t.replace(bias=t.bias + h * d)) - f(bs, t.replace(bias=t.bias - h * d))) / (2 * h)
+    assert abs(float(jnp.dot(gt.bias, d) - fd)) <= 1e-4 * max(1.0, abs(float(fd)))
