@@ -35,52 +35,6 @@ RHO_MIN, RHO_MAX, RHO_EQ_SCALE = 1e-6, 1e6, 1e3
 
 
 @pytree_dataclass
-class Scaling:
-    D: jax.Array      # (n,) variable scaling: x = D x̂
-    E_eq: jax.Array   # (m_eq,)
-    E_in: jax.Array   # (m_in,)
-    c: jax.Array      # cost scaling
-
-
-def ruiz(d: Dense, iters: int = 10):
-    """Modified Ruiz equilibration of [P Ãᵀ; Ã 0] (OSQP §5.1). Returns (scaled Dense, Scaling)."""
-    dtype = d.q.dtype
-    D = jnp.ones(d.n, dtype)
-    E_eq = jnp.ones(d.m_eq, dtype)
-    E_in = jnp.ones(d.m_in, dtype)
-    P, A, C = d.P, d.A, d.C
-
-    def colmax(M):
-        return jnp.max(jnp.abs(M), axis=0) if M.shape[0] else jnp.zeros(M.shape[1], dtype)
-
-    def rowmax(M):
-        return jnp.max(jnp.abs(M), axis=1) if M.shape[1] else jnp.zeros(M.shape[0], dtype)
-
-    def safe(v):
-        # rows/columns that are all zero are left unscaled
-        v = jnp.where(v < 1e-4, 1.0, v)
-        return 1.0 / jnp.sqrt(jnp.minimum(v, 1e4))
-
-    for _ in range(iters):
-        # the box rows are identity in the scaled variables, so they do not enter the column norms
-        dcol = safe(jnp.maximum(jnp.maximum(colmax(P), colmax(A)), colmax(C)))
-        deq = safe(rowmax(A))
-        din = safe(rowmax(C))
-        P = dcol[:, None] * P * dcol[None, :]
-        A = deq[:, None] * A * dcol[None, :]
-        C = din[:, None] * C * dcol[None, :]
-        D, E_eq, E_in = D * dcol, E_eq * deq, E_in * din
-    q = D * d.q
-    cost = jnp.maximum(jnp.mean(colmax(P)) if d.n else 1.0, kkt.inf_norm(q))
-    c = 1.0 / jnp.clip(jnp.where(cost < 1e-4, 1.0, cost), 1e-4, 1e4)
-    scaled = Dense(
-        P=c * P, q=c * q, A=A, b=E_eq * d.b, C=C, l=E_in * d.l, u=E_in * d.u,
-        lb=d.lb / D, ub=d.ub / D,
-    )
-    return scaled, Scaling(D=D, E_eq=E_eq, E_in=E_in, c=c)
-
-
-@pytree_dataclass
 class ADMMState:
     x: jax.Array      # scaled
     z: jax.Array      # scaled stacked row values [A x; C x; x]
@@ -99,7 +53,7 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
     eps_inf = cfg.infeasibility_tol if is64 else max(cfg.infeasibility_tol, 1e-4)
     ok_inputs = kkt.finite_inputs(d)
     d = kkt.sanitize(d)
-    ds, sc = ruiz(d)
+    ds, sc = kkt.ruiz(d)
     n, me, mi = d.n, d.m_eq, d.m_in
     lo = jnp.concatenate([ds.b, ds.l, ds.lb])
     hi = jnp.concatenate([ds.b, ds.u, ds.ub])
@@ -122,11 +76,7 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
         return kkt.chol_factor(K + jnp.diag(Rv[me + mi:]))
 
     def unscale(x, y):
-        xu = sc.D * x
-        yu = y[:me] * sc.E_eq / sc.c
-        zu = y[me:me + mi] * sc.E_in / sc.c
-        zb = y[me + mi:] / (sc.D * sc.c)
-        return xu, yu, zu, zb
+        return (sc.D * x, *kkt.unscale_duals(sc, y[:me], y[me:me + mi], y[me + mi:]))
 
     def iterate(L, rho, x, z, y):
         Rv = rho * rho_scale
@@ -144,11 +94,8 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
         y0 = jnp.zeros(me + mi + n, dtype)
     else:
         x0 = jnp.nan_to_num(warm.x).astype(dtype) / sc.D
-        y0 = jnp.concatenate([
-            jnp.nan_to_num(warm.y).astype(dtype) * sc.c / sc.E_eq,
-            jnp.nan_to_num(warm.z).astype(dtype) * sc.c / sc.E_in,
-            jnp.nan_to_num(warm.z_box).astype(dtype) * sc.c * sc.D,
-        ])
+        y0 = jnp.concatenate(kkt.scale_duals(
+            sc, *(jnp.nan_to_num(v).astype(dtype) for v in (warm.y, warm.z, warm.z_box))))
     z0 = jnp.clip(At(x0), lo, hi)
     r0 = kkt.residuals(d, *unscale(x0, y0))
     conv0 = kkt.converged(r0, tol, rtol) & (warm is not None)

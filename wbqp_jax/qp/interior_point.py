@@ -34,7 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wbqp_jax._pytree import pytree_dataclass
+from wbqp_jax._pytree import pytree_dataclass, static_field
 from wbqp_jax.qp import kkt
 from wbqp_jax.qp.kkt import Dense, mm
 from wbqp_jax.qp.problem import Solution, Status
@@ -54,14 +54,32 @@ class IPState:
     done: jax.Array
 
 
-def _dtype_defaults(cfg: InteriorPoint, dtype):
+@pytree_dataclass
+class _Params:
+    """Numerical parameters of one run, fixed per dtype (see `InteriorPoint`)."""
+
+    tol: float = static_field()
+    rtol: float = static_field()
+    rho_min: float = static_field()
+    delta_min: float = static_field()
+    boost: float = static_field()     # relative diagonal boost of the factor (float32 pivots)
+    refine: int = static_field()      # refinement steps of each Newton solve against the unboosted matrix
+    floor: float = static_field()     # floor on slacks and duals
+    eps_inf: float = static_field()
+
+
+def _params(cfg: InteriorPoint, dtype) -> _Params:
     is64 = np.dtype(dtype) == np.float64
     tol, rtol = _default_tol(dtype, cfg.tol, cfg.rtol)
-    rho_min = cfg.reg_min if cfg.reg_min is not None else (1e-10 if is64 else 1e-6)
-    delta_min = cfg.reg_min if cfg.reg_min is not None else (1e-10 if is64 else 1e-5)
-    floor = 1e-30 if is64 else 1e-18
-    eps_inf = cfg.infeasibility_tol if is64 else max(cfg.infeasibility_tol, 1e-4)
-    return tol, rtol, rho_min, delta_min, floor, eps_inf
+    return _Params(
+        tol=tol, rtol=rtol,
+        rho_min=cfg.rho_min if cfg.rho_min is not None else (1e-8 if is64 else 1e-6),
+        delta_min=cfg.delta_min if cfg.delta_min is not None else (1e-8 if is64 else 1e-3),
+        boost=0.0 if is64 else 1e-5,
+        refine=cfg.refine if cfg.refine is not None else (0 if is64 else 2),
+        floor=1e-30 if is64 else 1e-18,
+        eps_inf=cfg.infeasibility_tol if is64 else max(cfg.infeasibility_tol, 1e-4),
+    )
 
 
 def _max_step(v, dv):
@@ -77,23 +95,117 @@ def _mean_compl(s, z, mask):
     return jnp.sum(mask * s * z) / jnp.maximum(m, 1.0)
 
 
+@pytree_dataclass
+class _Elimination:
+    """x = x_p + Z w with A Z = 0, A x_p = b, from an LU with partial pivoting of Aᵀ.
+
+    With Aᵀ[perm] = L U, L = [L1; L2] (unit lower, |L| ≤ 1), the permuted x̃ = x[perm] satisfies
+    A x = Uᵀ (L1ᵀ x̃₁ + L2ᵀ x̃₂), so Z̃ = [−L1⁻ᵀ L2ᵀ; I] and x̃_p = [L1⁻ᵀ U⁻ᵀ b; 0].
+    """
+
+    Z: jax.Array        # (n, n − m_eq)
+    x_p: jax.Array      # (n,)
+    L_AAt: jax.Array    # Cholesky factor of A Aᵀ: y from stationarity by least squares
+    full_rank: jax.Array
+
+
+def _eliminate(d0: Dense, dtype):
+    n, m = d0.n, d0.m_eq
+    lu, _, perm = jax.lax.linalg.lu(d0.A.T)
+    L = jnp.tril(lu[:, :m], -1) + jnp.eye(n, m, dtype=dtype)
+    U = jnp.triu(lu[:m, :m])
+    L1, L2 = L[:m], L[m:]
+    X = jax.scipy.linalg.solve_triangular(L1.T, L2.T, lower=False, unit_diagonal=True)
+    Zt = jnp.concatenate([-X, jnp.eye(n - m, dtype=dtype)])
+    t = jax.scipy.linalg.solve_triangular(U.T, d0.b, lower=True)
+    xt1 = jax.scipy.linalg.solve_triangular(L1.T, t, lower=False, unit_diagonal=True)
+    xt = jnp.concatenate([xt1, jnp.zeros(n - m, dtype)])
+    Z = jnp.zeros((n, n - m), dtype).at[perm].set(Zt)
+    x_p = jnp.zeros(n, dtype).at[perm].set(xt)
+    du = jnp.abs(jnp.diag(U))
+    thr = (1e-10 if np.dtype(dtype) == np.float64 else 1e-5) * jnp.maximum(jnp.max(du), 1e-30)
+    AAt = mm(d0.A, d0.A.T)
+    L_AAt = kkt.chol_factor(AAt + jnp.eye(m, dtype=dtype) * 1e-14 * jnp.max(jnp.abs(jnp.diag(AAt))))
+    el = _Elimination(Z=Z, x_p=x_p, L_AAt=L_AAt, full_rank=jnp.all(du > thr))
+    inf = jnp.full((n - m,), jnp.inf, dtype)
+    CZ, Cxp = mm(d0.C, Z), mm(d0.C, x_p)
+    red = Dense(
+        P=mm(mm(Z.T, d0.P), Z),
+        q=mm(Z.T, mm(d0.P, x_p) + d0.q),
+        A=jnp.zeros((0, n - m), dtype), b=jnp.zeros((0,), dtype),
+        C=jnp.concatenate([CZ, Z]),
+        l=jnp.concatenate([d0.l - Cxp, d0.lb - x_p]),
+        u=jnp.concatenate([d0.u - Cxp, d0.ub - x_p]),
+        lb=-inf, ub=inf,
+    )
+    return red, el
+
+
 def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     """Run the interior point on the canonical problem. Returns (Solution, s, z_groups)."""
     dtype = d.q.dtype
-    tol, rtol, rho_min, delta_min, floor, eps_inf = _dtype_defaults(cfg, dtype)
+    prm = _params(cfg, dtype)
+    tol, rtol, floor = prm.tol, prm.rtol, prm.floor
     ok_inputs = kkt.finite_inputs(d)
-    d = kkt.sanitize(d)
+    d0 = kkt.sanitize(d)                   # original units: residuals, status, certificates
+    bnd0 = kkt.bounds(d0)
+    n0, me0, mi0 = d0.n, d0.m_eq, d0.m_in
+    elim = cfg.eliminate_equalities and me0 > 0
+    if elim:
+        d1, el = _eliminate(d0, dtype)
+        ok_inputs &= el.full_rank
+    else:
+        d1, el = d0, None
+    d, sc = kkt.ruiz(d1, cost_from_q=False) if cfg.scaling else (d1, kkt.no_scaling(d1))  # iterate on d
     bnd = kkt.bounds(d)
     mask, h = bnd.mask, bnd.h
-    n, m_eq = d.n, d.m_eq
+    n = d.n
+    # group factors between d and d1: scaled dual = g_z · dual, scaled slack = g_s · slack
+    g_z = jnp.concatenate([sc.c / sc.E_in, sc.c / sc.E_in, sc.c * sc.D, sc.c * sc.D])
+    g_s = jnp.concatenate([sc.E_in, sc.E_in, 1.0 / sc.D, 1.0 / sc.D])
     eye = jnp.eye(n, dtype=dtype)
     ATA = mm(d.A.T, d.A)  # fixed across iterations; only 1/δ changes
+
+    def to_groups0(v1):
+        """Group vector of d1 → group vector of d0 (reorders the eliminated problem's box rows)."""
+        if not elim:
+            return v1
+        m1 = d1.m_in  # = mi0 + n0 rows [C; I]
+        l1, u1 = v1[:m1], v1[m1:2 * m1]
+        return jnp.concatenate([l1[:mi0], u1[:mi0], l1[mi0:], u1[mi0:]])
+
+    def y_from_stationarity(x, z0g, with_q=True):
+        # least-squares y of Aᵀy = −(P x + q − Jᵀz)
+        g = mm(d0.P, x) + (d0.q if with_q else 0.0) - kkt.JT_apply(d0, z0g)
+        return -kkt.chol_solve(el.L_AAt, mm(d0.A, g))
+
+    def lift(x, y, z, affine=True):
+        """Iterate of d → (x, y, group duals) of d0; `affine=False` for differences of iterates."""
+        x1, y1, z1 = sc.D * x, y * sc.E_eq / sc.c, z / g_z
+        if not elim:
+            return x1, y1, z1
+        z0g = to_groups0(z1)
+        x0 = mm(el.Z, x1) + (el.x_p if affine else 0.0)
+        return x0, y_from_stationarity(x0, z0g, with_q=affine), z0g
+
+    def contract(x, y, z):
+        xu, yu, zu = lift(x, y, z)
+        zc, zb = kkt.contract_duals(d0, zu)
+        return kkt.residuals(d0, xu, yu, zc, zb)
 
     def c_of(x):
         return mask * (kkt.J_apply(x, mm(d.C, x)) - h)
 
+    def K_apply(v, rho, delta, w):
+        return mm(d.P, v) + rho * v + kkt.JT_apply(d, w * kkt.J_apply(v, mm(d.C, v))) + mm(d.A.T, mm(d.A, v)) / delta
+
     def factor(rho, delta, w):
         K = d.P + rho * eye + kkt.JT_D_J(d, w) + ATA / delta
+        # Pivots of a Cholesky in precision eps fail below ~eps·K_ii; a diagonal boost of
+        # boost·K_ii (≫ eps) keeps the factor defined, and `refine` steps against the unboosted
+        # matrix recover the step. Like ρ and δ it changes only the step, never the fixed point.
+        if prm.boost:
+            K = K + jnp.diag(prm.boost * jnp.diag(K))
         return kkt.chol_factor(K)
 
     def direction(L, st, r_d, r_eq, r_c, w, r_sz):
@@ -101,15 +213,13 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         g = w * (-r_c + r_sz / z_safe)
         rhs = -r_d + kkt.JT_apply(d, g) - mm(d.A.T, r_eq) / st.delta
         dx = kkt.chol_solve(L, rhs)
+        for _ in range(prm.refine):
+            dx = dx + kkt.chol_solve(L, rhs - K_apply(dx, st.rho, st.delta, w))
         dy = (mm(d.A, dx) + r_eq) / st.delta
         Jdx = kkt.J_apply(dx, mm(d.C, dx))
         dz = g - w * Jdx
         ds = mask * (Jdx + r_c + st.delta * dz)
         return dx, dy, ds, dz
-
-    def contract(x, y, z):
-        zc, zb = kkt.contract_duals(d, z)
-        return kkt.residuals(d, x, y, zc, zb)
 
     # --- initial point -------------------------------------------------------------------------
     rho0 = jnp.asarray(cfg.rho_init, dtype)
@@ -124,23 +234,32 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         z0 = mask * 1.0
     else:
         # Interior push of a previous solution: slacks and duals at least `margin` from 0.
-        x0 = jnp.where(jnp.isfinite(warm.x), warm.x, 0.0).astype(dtype)
-        y0 = jnp.where(jnp.isfinite(warm.y), warm.y, 0.0).astype(dtype)
+        xw = jnp.where(jnp.isfinite(warm.x), warm.x, 0.0).astype(dtype)
+        yw = jnp.where(jnp.isfinite(warm.y), warm.y, 0.0).astype(dtype)
         zc, zb = jnp.nan_to_num(warm.z).astype(dtype), jnp.nan_to_num(warm.z_box).astype(dtype)
-        zg = kkt.group_duals(d, zc, zb)
-        margin = jnp.asarray(1e-3 if np.dtype(dtype) == np.float64 else 1e-2, dtype)
         # A warm point that already meets the tolerance is returned as is (0 iterations).
-        raw_ok = kkt.converged(kkt.residuals(d, x0, y0, zc, zb), tol, rtol)
+        raw_ok = kkt.converged(kkt.residuals(d0, xw, yw, zc, zb), tol, rtol)
+        zg0 = kkt.group_duals(d0, zc, zb)
+        if elim:
+            # w of x_w by least squares on Z (Z has full column rank), duals regrouped for [C; I] rows
+            w = jnp.linalg.lstsq(el.Z, xw - el.x_p)[0]
+            zl, zu, zlb, zub = kkt.split(zg0, mi0, n0)
+            zg1 = jnp.concatenate([zl, zlb, zu, zub, jnp.zeros(2 * n, dtype)])
+            x1, y1 = w, jnp.zeros((0,), dtype)
+        else:
+            zg1, x1, y1 = zg0, xw, yw
+        x0, y0 = x1 / sc.D, y1 * sc.c / sc.E_eq
+        zg = g_z * zg1
+        margin = jnp.asarray(1e-3 if np.dtype(dtype) == np.float64 else 1e-2, dtype)
         push = jnp.where(raw_ok, floor, margin)
         s0 = jnp.where(mask > 0, jnp.maximum(c_of(x0), push), 1.0)
         z0 = mask * jnp.maximum(zg, jnp.where(raw_ok, 0.0, margin))
-        rho0 = jnp.maximum(jnp.asarray(rho_min, dtype), rho0 * 1e-2)
-        delta0 = jnp.maximum(jnp.asarray(delta_min, dtype), delta0 * 1e-2)
+        rho0 = jnp.maximum(jnp.asarray(prm.rho_min, dtype), rho0 * 1e-2)
+        delta0 = jnp.maximum(jnp.asarray(prm.delta_min, dtype), delta0 * 1e-2)
 
     r0 = contract(x0, y0, z0)
     conv0 = kkt.converged(r0, tol, rtol)
     status0 = jnp.where(ok_inputs, jnp.where(conv0, Status.SOLVED, Status.MAX_ITER), Status.NUMERICAL_ERROR)
-    x0 = jnp.where(ok_inputs, x0, 0.0)
     state = IPState(
         x=x0, y=y0, s=s0, z=z0, rho=rho0, delta=delta0, k=jnp.zeros((), jnp.int32),
         status=status0.astype(jnp.int32), done=(~ok_inputs) | conv0,
@@ -174,14 +293,16 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         y = st.y + alpha * dy
         s = jnp.where(mask > 0, jnp.maximum(st.s + alpha * ds, floor), 1.0)
         z = mask * jnp.maximum(st.z + alpha * dz, floor)
-        rho = jnp.maximum(rho_min, (1.0 - alpha) * st.rho)
-        delta = jnp.maximum(delta_min, (1.0 - alpha) * st.delta)
+        rho = jnp.maximum(prm.rho_min, (1.0 - alpha) * st.rho)
+        delta = jnp.maximum(prm.delta_min, (1.0 - alpha) * st.delta)
 
         finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(s)) & jnp.all(jnp.isfinite(z))
         r = contract(x, y, z)
         conv = kkt.converged(r, tol, rtol)
-        pinf = kkt.primal_infeasible(d, mask, h, y - st.y, mask * jnp.maximum(z - st.z, 0.0), eps_inf) & ~(r.primal <= tol + rtol * r.primal_scale)
-        dinf = kkt.dual_infeasible(d, mask, x - st.x, eps_inf) & ~(r.dual <= tol + rtol * r.dual_scale)
+        dxu, dyu, dzu = lift(x - st.x, y - st.y, jnp.maximum(z - st.z, 0.0), affine=False)
+        pinf = kkt.primal_infeasible(d0, bnd0.mask, bnd0.h, dyu, bnd0.mask * dzu, prm.eps_inf)
+        pinf &= ~(r.primal <= tol + rtol * r.primal_scale)
+        dinf = kkt.dual_infeasible(d0, bnd0.mask, dxu, prm.eps_inf) & ~(r.dual <= tol + rtol * r.dual_scale)
         k = st.k + 1
         status = jnp.select(
             [~finite, conv, pinf, dinf],
@@ -195,5 +316,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         return keep.replace(k=k, status=status, done=done)
 
     st = jax.lax.while_loop(cond, body, state)
-    sol = kkt.solution_from(d, st.x, st.y, st.z, st.status, st.k)
-    return sol, st.s, st.z
+    x, y, z = lift(st.x, st.y, st.z)
+    x = jnp.where(ok_inputs, x, 0.0)
+    sol = kkt.solution_from(d0, x, y, z, st.status, st.k)
+    s = jnp.where(bnd0.mask > 0, to_groups0(st.s / g_s), 1.0)
+    return sol, s, z

@@ -363,6 +363,80 @@ def solve_refined(L, K_apply, A, delta, delta_target, r1, r2, steps):
 
 
 # ----------------------------------------------------------------------------------------------
+# Ruiz equilibration (shared by both solvers).
+
+
+@pytree_dataclass
+class Scaling:
+    D: jax.Array      # (n,) variable scaling: x = D x̂
+    E_eq: jax.Array   # (m_eq,)
+    E_in: jax.Array   # (m_in,)
+    c: jax.Array      # cost scaling
+
+
+def ruiz(d: Dense, iters: int = 10, cost_from_q: bool = True):
+    """Modified Ruiz equilibration of [P Ãᵀ; Ã 0] (OSQP §5.1). Returns (scaled Dense, Scaling).
+
+    The cost scaling c is 1 / max(mean column norm of P, ‖q‖∞) as in OSQP, or with
+    `cost_from_q=False` 1 / (mean column norm of P) alone (q only when P = 0), which keeps the
+    scaled P near unit size next to the interior point's regularization.
+    """
+    dtype = d.q.dtype
+    D = jnp.ones(d.n, dtype)
+    E_eq = jnp.ones(d.m_eq, dtype)
+    E_in = jnp.ones(d.m_in, dtype)
+    P, A, C = d.P, d.A, d.C
+
+    def colmax(M):
+        return jnp.max(jnp.abs(M), axis=0) if M.shape[0] else jnp.zeros(M.shape[1], dtype)
+
+    def rowmax(M):
+        return jnp.max(jnp.abs(M), axis=1) if M.shape[1] else jnp.zeros(M.shape[0], dtype)
+
+    def safe(v):
+        # rows/columns that are all zero are left unscaled
+        v = jnp.where(v < 1e-4, 1.0, v)
+        return 1.0 / jnp.sqrt(jnp.minimum(v, 1e4))
+
+    for _ in range(iters):
+        # the box rows are identity in the scaled variables, so they do not enter the column norms
+        dcol = safe(jnp.maximum(jnp.maximum(colmax(P), colmax(A)), colmax(C)))
+        deq = safe(rowmax(A))
+        din = safe(rowmax(C))
+        P = dcol[:, None] * P * dcol[None, :]
+        A = deq[:, None] * A * dcol[None, :]
+        C = din[:, None] * C * dcol[None, :]
+        D, E_eq, E_in = D * dcol, E_eq * deq, E_in * din
+    q = D * d.q
+    p_norm = jnp.mean(colmax(P)) if d.n else jnp.ones((), dtype)
+    if cost_from_q:
+        cost = jnp.maximum(p_norm, inf_norm(q))
+    else:
+        cost = jnp.where(p_norm < 1e-4, inf_norm(q), p_norm)
+    c = 1.0 / jnp.clip(jnp.where(cost < 1e-4, 1.0, cost), 1e-4, 1e4)
+    scaled = Dense(
+        P=c * P, q=c * q, A=A, b=E_eq * d.b, C=C, l=E_in * d.l, u=E_in * d.u,
+        lb=d.lb / D, ub=d.ub / D,
+    )
+    return scaled, Scaling(D=D, E_eq=E_eq, E_in=E_in, c=c)
+
+
+def no_scaling(d: Dense) -> Scaling:
+    dtype = d.q.dtype
+    return Scaling(D=jnp.ones(d.n, dtype), E_eq=jnp.ones(d.m_eq, dtype), E_in=jnp.ones(d.m_in, dtype),
+                   c=jnp.ones((), dtype))
+
+
+def unscale_duals(sc: Scaling, y, z, z_box):
+    """Contract duals of the original problem from those of the scaled one."""
+    return y * sc.E_eq / sc.c, z * sc.E_in / sc.c, z_box / (sc.D * sc.c)
+
+
+def scale_duals(sc: Scaling, y, z, z_box):
+    return y * sc.c / sc.E_eq, z * sc.c / sc.E_in, z_box * sc.c * sc.D
+
+
+# ----------------------------------------------------------------------------------------------
 # Infeasibility certificates.
 
 

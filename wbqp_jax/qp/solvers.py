@@ -54,13 +54,20 @@ class InteriorPoint:
       tol, rtol: stopping tolerances (module docstring); `None` picks dtype defaults.
       max_iter: iteration cap (then status `MAX_ITER`).
       rho_init, delta_init: initial proximal weights; each shrinks by (1 − α) per step down to
-        `reg_min` (None → 1e-10 in float64, 1e-6 in float32 for ρ and 1e-4 for δ, because `AᵀA/δ`
-        must stay representable next to `P` in float32).
+        `rho_min`, `delta_min`.
+      rho_min, delta_min: floors of the proximal weights. None → 1e-8 / 1e-8 in float64 and
+        1e-6 / 1e-3 in float32: the step matrix holds AᵀA/δ and Jᵀ W⁻¹ J (W⁻¹ ≤ 1/δ) next to P + ρI,
+        and its Cholesky factor must stay accurate in the working precision.
+      refine: iterative-refinement steps per Newton solve (None → 0 in float64, 2 in float32, where
+        the factor also gets a 1e-5 relative diagonal boost that refinement removes).
       infeasibility_tol: relative tolerance of the primal/dual infeasibility certificates.
+      scaling: iterate on the Ruiz-equilibrated problem (as OSQP does; residuals, tolerances and
+        status always refer to the original problem).
       eliminate_equalities: solve in the null space of `A` (x = x_p + Z w, computed once per problem
-        by an SVD), so each step factors an (n − m_eq)-square matrix instead of an n-square one. Faster
-        when there are many equality rows; requires `A` to have full row rank (a rank-deficient `A`
-        returns `NUMERICAL_ERROR` with this option: use the default then).
+        by an LU with partial pivoting of Aᵀ), so each step factors an (n − m_eq)-square matrix
+        instead of an n-square one and AᵀA/δ disappears from it; the bounds become general rows
+        of Z. Faster when there are many equality rows; requires `A` to have full row rank (a
+        rank-deficient `A` returns `NUMERICAL_ERROR` with this option: use the default then).
     """
 
     tol: float | None = None
@@ -68,13 +75,16 @@ class InteriorPoint:
     max_iter: int = 50
     rho_init: float = 1e-6
     delta_init: float = 1e-4
-    reg_min: float | None = None
+    rho_min: float | None = None
+    delta_min: float | None = None
+    refine: int | None = None
     infeasibility_tol: float = 1e-6
+    scaling: bool = True
     eliminate_equalities: bool = False
 
     def __post_init__(self):
         _check_positive(self, "max_iter", "rho_init", "delta_init", "infeasibility_tol")
-        _check_optional_positive(self, "tol", "rtol", "reg_min")
+        _check_optional_positive(self, "tol", "rtol", "rho_min", "delta_min", "refine")
 
 
 @dataclasses.dataclass(frozen=True)
