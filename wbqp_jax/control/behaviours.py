@@ -9,7 +9,7 @@ Behaviours (in the order of the project's priorities):
     squat         vertical COM oscillation ±4 cm at 0.5 Hz
     push          standing, then an impulse at the pelvis (batch lanes: directions × magnitudes)
     weight_shift  COM over the left foot, right foot lifted 5 cm for 1.5 s, back to double support
-    walk          LIPM/DCM walking forward at 0.5 m/s
+    walk          LIPM/DCM walking forward, 6 steps planned at 0.6 m/s
     jump          vertical jump: crouch, push-off, flight, landing
 
 Controllers: "qp" (the whole-body QP hierarchy, `controller.WholeBodyController`) or "pd" (the
@@ -79,7 +79,7 @@ BEHAVIOURS: dict[str, BehaviourSpec] = {
                           pushes=_default_pushes),
     "weight_shift": BehaviourSpec("weight_shift", lambda g, dt: (refs.weight_shift(g, dt), None),
                                   "COM over the left foot, right foot up 5 cm for 1.5 s, and back"),
-    "walk": BehaviourSpec("walk", lambda g, dt: refs.walk(g, dt, speed=0.5), "LIPM/DCM walking forward at 0.5 m/s"),
+    "walk": BehaviourSpec("walk", lambda g, dt: refs.walk(g, dt, speed=0.6), "LIPM/DCM walking forward, planned 0.6 m/s"),
     "jump": BehaviourSpec("jump", lambda g, dt: refs.jump(g, dt, apex=0.2), "vertical jump, planned apex 0.2 m"),
 }
 
@@ -253,13 +253,14 @@ def _behaviour_metrics(name: str, robot: Robot, log: TickLog, ref: refs.Referenc
         m["foot_track_rms"] = float(np.sqrt(np.nanmean(np.sum((feet - ref.feet) ** 2, axis=-1))))
     if name == "walk":
         plan = extra
-        moving = ref.com_vel[:, 0] > 1e-3
-        t0, t1 = t[np.argmax(moving)], t[len(moving) - 1 - np.argmax(moving[::-1])]
         x = com[0, :, 0]
-        k0, k1 = int(np.argmax(moving)), int(len(moving) - 1 - np.argmax(moving[::-1]))
+        # steady-state speed: COM advance between the first and the second-to-last landing (the
+        # first step starts from rest, the last one closes the stance)
+        k0 = int(round(plan.landing_times[0] / dt))
+        k1 = min(int(round(plan.landing_times[-2] / dt)), len(x) - 1)
         m["walk_speed_planned"] = float(plan.speed)
-        m["walk_distance"] = float(x[-1] - x[0])
-        m["walk_speed"] = float((x[k1] - x[k0]) / max(t1 - t0, 1e-9)) if alive[0] else 0.0
+        m["walk_distance"] = float(x[-1] - x[0]) if alive[0] else 0.0
+        m["walk_speed"] = float((x[k1] - x[k0]) / ((k1 - k0) * dt)) if alive[0] else 0.0
     if name == "jump":
         n_c = log.n_contacts[0]
         m["flight_time"] = float(np.sum(n_c == 0) * dt)

@@ -23,7 +23,8 @@ The default priority stack (highest first):
 
 Contacts: `Targets.contact` (N_S,) marks supports in contact (λ free, foot held at zero
 acceleration); others have λ ≤ 0 and follow their swing target. After a flight phase, supports
-with `sense_contact` switch themselves on when the sole reaches the ground (`contact_height`).
+with `sense_contact` switch themselves on when the sole reaches the ground (`contact_height`) or
+the simulator reports a foot normal force above `contact_force` (a foot force sensor).
 
 QP failure: a tick whose hierarchy reports a fallback at any level, or a non-finite torque, counts as
 a failure; on a non-finite torque the previous tick's torque is held (it is always finite).
@@ -42,6 +43,7 @@ from wbqp_jax import dynamics as dyn
 from wbqp_jax._pytree import pytree_dataclass
 from wbqp_jax.hierarchy import HierarchySolution, Stack, solve_hierarchy
 from wbqp_jax.qp.solvers import InteriorPoint
+from wbqp_jax.control.sim import support_forces
 from wbqp_jax.robots import Robot
 from wbqp_jax.tasks import (
     ComTask,
@@ -136,7 +138,8 @@ class WholeBodyController:
     gains: Gains
     q_stand: np.ndarray  # (nq,) standing pose (posture reference)
     feet_stand_z: np.ndarray  # (N_S,) foot-origin heights when standing (contact sensing)
-    contact_height: float = 0.01
+    contact_height: float = 0.02
+    contact_force: float = 20.0
 
     @staticmethod
     def create(robot: Robot, *, gains: Gains | None = None, solver=None, torso_body: str = "torso",
@@ -234,9 +237,13 @@ def targets_from_reference(ctrl: WholeBodyController, ref, d: mjx.Data) -> Targe
 
 
 def _sensed_contact(ctrl: WholeBodyController, d: mjx.Data, targets: Targets) -> jax.Array:
+    """The schedule's contacts, plus (where `sense_contact`) supports that touch the ground: the sole
+    within `contact_height` of its standing height, or a net normal force above `contact_force` N in
+    the simulator's last step (a foot force sensor)."""
     ids = np.asarray(ctrl.robot.support_body_ids)
     z = d.xpos[ids, 2]
-    touching = (z - jnp.asarray(ctrl.feet_stand_z, z.dtype)) < ctrl.contact_height
+    F = support_forces(ctrl.robot, d)
+    touching = ((z - jnp.asarray(ctrl.feet_stand_z, z.dtype)) < ctrl.contact_height) | (F[:, 2] > ctrl.contact_force)
     sensed = jnp.where(targets.sense_contact > 0.5, touching.astype(z.dtype), 0.0)
     return jnp.maximum(targets.contact, sensed)
 

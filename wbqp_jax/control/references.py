@@ -198,6 +198,7 @@ class WalkPlan:
     speed: float  # m/s, average forward speed during the stepping phase
     step_length: float
     footsteps: np.ndarray  # (n_steps, 3): x, y, support index of each landing
+    landing_times: np.ndarray  # (n_steps,) s
     zmp: np.ndarray  # (n_ticks, 2)
     dcm: np.ndarray  # (n_ticks, 2)
 
@@ -228,6 +229,7 @@ def walk(geo: StandingGeometry, dt: float, *, speed: float = 0.5, n_steps: int =
     knots_p = [pos.mean(0) + offset, pos.mean(0) + offset]
     swings = []  # (t_lift, foot, from_xyz, to_xyz)
     footsteps = []
+    landings = []
     t = t_start * 0.5
     swing = first_swing
     stance = 1 - swing
@@ -247,6 +249,7 @@ def walk(geo: StandingGeometry, dt: float, *, speed: float = 0.5, n_steps: int =
         swings.append((t, swing, frm, to))
         footsteps.append((to[0], to[1], swing))
         t += t_single
+        landings.append(t)
         knots_t.append(t); knots_p.append(pos[stance] + offset)
         pos[swing] = to[:2]
         # double support: ZMP to the new stance foot (or to the middle after the last step)
@@ -296,7 +299,8 @@ def walk(geo: StandingGeometry, dt: float, *, speed: float = 0.5, n_steps: int =
         fv[during, foot, 2] = step_height * dbump[during] / t_single
         fa[during, foot, 2] = step_height * ddbump[during] / t_single**2
         contact[during, foot] = 0.0
-    plan = WalkPlan(speed=float(speed), step_length=float(L), footsteps=np.array(footsteps), zmp=zmp, dcm=dcm)
+    plan = WalkPlan(speed=float(speed), step_length=float(L), footsteps=np.array(footsteps),
+                    landing_times=np.array(landings), zmp=zmp, dcm=dcm)
     return _pack(com, com_vel, com_acc, feet, fv, fa, contact), plan
 
 
@@ -317,9 +321,9 @@ def jump(geo: StandingGeometry, dt: float, *, apex: float = 0.2, crouch: float =
 
     Crouch the COM by `crouch` m (min-jerk), then accelerate it upwards at the constant
     `a = v_to² / (2 · push_height)` over `push_height` m so it leaves with `v_to = √(2 g apex)`; in
-    flight the supports are unloaded (the COM is ballistic, the legs hold their pose under the
-    body) and from the expected landing on the controller senses contact; the COM is then brought
-    back to standing height.
+    flight the supports are unloaded (the COM is ballistic; the feet keep their standing offset below
+    it) and from half-way through the expected flight the controller senses contact (a foot at the
+    ground switches its support on); the COM is then brought back to standing height.
     """
     if apex <= 0 or crouch < 0 or push_height <= 0:
         raise ValueError("apex and push_height must be positive, crouch non-negative")
@@ -357,7 +361,12 @@ def jump(geo: StandingGeometry, dt: float, *, apex: float = 0.2, crouch: float =
     land = tt >= t_land
     com[land, 2] = z0
     feet, fv, fa = _hold_feet(geo, n)
-    contact = np.ones((n, 2 if len(geo.feet) == 2 else len(geo.feet)))
+    # in flight the feet keep their standing offset below the (ballistic) COM, so the robot lands in
+    # its standing posture; they are world-fixed again from the expected landing on
+    feet[flight, :, 2] += (com[flight, 2] - z0)[:, None]
+    fv[flight, :, 2] = cv[flight, 2][:, None]
+    fa[flight, :, 2] = -GRAVITY
+    contact = np.ones((n, len(geo.feet)))
     sense = np.zeros_like(contact)
     contact[tt >= t3] = 0.0
     sense[tt >= t3 + 0.5 * T_flight] = 1.0

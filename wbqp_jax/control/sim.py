@@ -74,7 +74,7 @@ class TickLog:
 
     `tau_cmd` is the controller's torque; `tau_applied` the actuator force MuJoCo applied (clamped).
     `friction_ratio` is the largest `‖F_xy‖ / F_z` of a support's net contact force (supports
-    carrying more than 5 N) during the tick's physics steps: the friction-cone usage of the foot,
+    carrying more than 20 N) during the tick's physics steps: the friction-cone usage of the foot,
     to compare with μ (0 when nothing touches). `normal_force` is the total normal force (N) and
     `n_contacts` the number of loaded supports, both at the tick's last step.
     """
@@ -118,7 +118,7 @@ def _contact_stats(robot: Robot, d: mjx.Data) -> tuple[jax.Array, jax.Array, jax
     F = support_forces(robot, d)
     f_n = F[:, 2]
     f_t = jnp.sqrt(F[:, 0] ** 2 + F[:, 1] ** 2)
-    loaded = f_n > 5.0  # a barely touching foot's ratio is meaningless
+    loaded = f_n > 20.0  # a barely touching foot (< 4 % of body weight) has a meaningless ratio
     ratio = jnp.where(loaded, f_t / jnp.where(loaded, f_n, 1.0), 0.0).max()
     return ratio, jnp.maximum(f_n, 0.0).sum(), loaded.sum().astype(jnp.int32)
 

@@ -1,0 +1,133 @@
+"""Closed-loop benchmark: control-rate study and batched throughput of the QP controller in MJX.
+
+    python benchmarks/closed_loop.py rate  [--behaviour sway] [--rates 1 2 5 10] [--out rate.json]
+    python benchmarks/closed_loop.py batch [--batch-sizes 1 8 64] [--seconds 0.5] [--float32] [--out batch.json]
+
+`rate`: one behaviour under different control periods (`control_every` physics steps of 2 ms with the
+torque held); reports COM tracking error, survival and wall time per simulated second.
+`batch`: the push-recovery scenario with `B` robots in one `jit(vmap(simulate))` call; reports
+compile time separately from steady state (`block_until_ready`), control ticks per second and robot
+physics steps per second, for the QP controller and the joint-PD baseline (the peer) in the same run.
+Runs unchanged on a GPU (`JAX_PLATFORMS=cuda`); the device is printed and stored.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import time
+
+import jax
+
+
+def _setup(float32: bool):
+    if not float32:
+        jax.config.update("jax_enable_x64", True)
+    jax.config.update("jax_compilation_cache_dir",
+                      os.environ.get("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/wbqp_jax/jax")))
+
+
+def _device() -> str:
+    d = jax.devices()[0]
+    return f"{d.platform}:{getattr(d, 'device_kind', '')} ({platform.processor() or platform.machine()}, {os.cpu_count()} cores)"
+
+
+def rate_study(args) -> dict:
+    import numpy as np
+
+    from wbqp_jax.control.behaviours import run_behaviour
+    from wbqp_jax.robots import load_humanoid
+
+    robot = load_humanoid()
+    rows = []
+    for k in args.rates:
+        t0 = time.time()
+        r = run_behaviour(args.behaviour, robot, controller="qp", batch=1, control_every=k, duration=args.seconds)
+        wall = time.time() - t0
+        err = np.linalg.norm(r.log.com[0] - r.reference.com, axis=-1)
+        row = {"control_every": k, "control_hz": 1.0 / (robot.dt * k), "com_rms_error_m": float(np.sqrt(np.mean(err**2))),
+               "com_max_error_m": float(err.max()), "survived": bool(r.outcome.survived.all()),
+               "qp_failure_rate": float(r.outcome.qp_failure_rate.mean()),
+               "torque_violation": float(r.outcome.torque_violation.max()), "wall_s_incl_compile": wall}
+        rows.append(row)
+        print(json.dumps(row))
+    return {"study": "rate", "behaviour": args.behaviour, "seconds": args.seconds, "device": _device(), "rows": rows}
+
+
+def batch_study(args) -> dict:
+    import jax.numpy as jnp
+    import numpy as np
+
+    from wbqp_jax.control import references as R
+    from wbqp_jax.control.behaviours import default_baseline, default_controller, push_grid
+    from wbqp_jax.control.controller import reference_policy
+    from wbqp_jax.control.sim import initial_data, simulate
+    from wbqp_jax.robots import load_humanoid
+
+    robot = load_humanoid()
+    dt = robot.dt * args.control_every
+    ref = R.standing(R.standing_geometry(robot), args.seconds, dt)
+    n = ref.n_ticks
+    d0 = initial_data(robot)
+    rows = []
+    for name in ("qp", "pd"):
+        if name == "qp":
+            ctrl = default_controller(robot)
+            policy, ps0 = reference_policy(ctrl), ctrl.init(d0)
+        else:
+            policy, ps0 = default_baseline(robot).policy(robot.m), jnp.zeros((), d0.qpos.dtype)
+
+        def one(push, policy=policy, ps0=ps0):
+            return simulate(robot, d0, policy, ps0, ref, n_ticks=n, control_every=args.control_every, push=push)
+
+        fn = jax.jit(jax.vmap(one))
+        for B in args.batch_sizes:
+            pushes, _ = push_grid([20.0], np.linspace(0, 360, B, endpoint=False), t_start=0.1)
+            t0 = time.time()
+            out = fn(pushes)
+            jax.block_until_ready(out)
+            compile_s = time.time() - t0
+            times = []
+            for _ in range(args.repeats):
+                t0 = time.time()
+                jax.block_until_ready(fn(pushes))
+                times.append(time.time() - t0)
+            steady = float(np.median(times))
+            fails = float(np.mean(np.asarray(out[3].qp_failed))) if name == "qp" else 0.0
+            row = {"controller": name, "batch": B, "ticks": n, "compile_plus_first_s": compile_s, "steady_s": steady,
+                   "control_ticks_per_s": B * n / steady, "physics_steps_per_s": B * n * args.control_every / steady,
+                   "realtime_factor_per_robot": args.seconds / steady, "qp_failure_rate": fails}
+            rows.append(row)
+            print(json.dumps(row))
+    return {"study": "batch", "seconds": args.seconds, "control_every": args.control_every,
+            "dtype": "float32" if args.float32 else "float64", "device": _device(), "rows": rows}
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="study", required=True)
+    r = sub.add_parser("rate")
+    r.add_argument("--behaviour", default="sway")
+    r.add_argument("--rates", type=int, nargs="+", default=[1, 2, 5, 10])
+    r.add_argument("--seconds", type=float, default=3.0)
+    b = sub.add_parser("batch")
+    b.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 8, 64])
+    b.add_argument("--seconds", type=float, default=0.5)
+    b.add_argument("--control-every", type=int, default=5)
+    b.add_argument("--repeats", type=int, default=3)
+    for sp in (r, b):
+        sp.add_argument("--float32", action="store_true")
+        sp.add_argument("--out", default=None, help="JSON output file")
+    args = p.parse_args(argv)
+    _setup(args.float32)
+    res = rate_study(args) if args.study == "rate" else batch_study(args)
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(res, f, indent=2)
+    return res
+
+
+if __name__ == "__main__":
+    main()
