@@ -106,6 +106,7 @@ class _Elimination:
     Z: jax.Array        # (n, n − m_eq)
     x_p: jax.Array      # (n,)
     L_AAt: jax.Array    # Cholesky factor of A Aᵀ: y from stationarity by least squares
+    perm: jax.Array     # x̃ = x[perm]; w = x̃[m_eq:] since Z̃'s lower block is I
     full_rank: jax.Array
 
 
@@ -126,7 +127,7 @@ def _eliminate(d0: Dense, dtype):
     thr = (1e-10 if np.dtype(dtype) == np.float64 else 1e-5) * jnp.maximum(jnp.max(du), 1e-30)
     AAt = mm(d0.A, d0.A.T)
     L_AAt = kkt.chol_factor(AAt + jnp.eye(m, dtype=dtype) * 1e-14 * jnp.max(jnp.abs(jnp.diag(AAt))))
-    el = _Elimination(Z=Z, x_p=x_p, L_AAt=L_AAt, full_rank=jnp.all(du > thr))
+    el = _Elimination(Z=Z, x_p=x_p, L_AAt=L_AAt, perm=perm, full_rank=jnp.all(du > thr))
     inf = jnp.full((n - m,), jnp.inf, dtype)
     CZ, Cxp = mm(d0.C, Z), mm(d0.C, x_p)
     red = Dense(
@@ -241,8 +242,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         raw_ok = kkt.converged(kkt.residuals(d0, xw, yw, zc, zb), tol, rtol)
         zg0 = kkt.group_duals(d0, zc, zb)
         if elim:
-            # w of x_w by least squares on Z (Z has full column rank), duals regrouped for [C; I] rows
-            w = jnp.linalg.lstsq(el.Z, xw - el.x_p)[0]
+            # w of x_w: the free (non-pivot) coordinates; duals regrouped for the [C; I] rows
+            w = (xw - el.x_p)[el.perm][me0:]
             zl, zu, zlb, zub = kkt.split(zg0, mi0, n0)
             zg1 = jnp.concatenate([zl, zlb, zu, zub, jnp.zeros(2 * n, dtype)])
             x1, y1 = w, jnp.zeros((0,), dtype)

@@ -306,7 +306,7 @@ def residuals(d: Dense, x, y, z, z_box) -> Residuals:
 
     s_c, a_c = support(d.l, d.u, z)
     s_x, a_x = support(d.lb, d.ub, z_box)
-    xPx, qx, by = jnp.dot(x, Px), jnp.dot(d.q, x), jnp.dot(d.b, y)
+    xPx, qx, by = jnp.dot(x, Px, precision=HIGHEST), jnp.dot(d.q, x, precision=HIGHEST), jnp.dot(d.b, y, precision=HIGHEST)
     gap = jnp.abs(xPx + qx + by + s_c + s_x)
     return Residuals(
         primal=primal,
@@ -448,7 +448,7 @@ def primal_infeasible(d: Dense, mask, h, dy, dz, eps):
     """
     scale = jnp.maximum(inf_norm(dy), inf_norm(dz))
     res = inf_norm(mm(d.A.T, dy) - JT_apply(d, dz))
-    supp = jnp.dot(d.b, dy) - jnp.dot(h, mask * dz)
+    supp = jnp.dot(d.b, dy, precision=HIGHEST) - jnp.dot(h, mask * dz, precision=HIGHEST)
     return (scale > 0) & (res <= eps * scale) & (supp <= -eps * scale)
 
 
@@ -456,7 +456,7 @@ def dual_infeasible(d: Dense, mask, dx, eps):
     """Unboundedness certificate on the primal step dx: P dx ≈ 0, qᵀdx < 0, A dx ≈ 0, J dx ≳ 0."""
     scale = inf_norm(dx)
     Jdx = mask * J_apply(dx, mm(d.C, dx))
-    ok = (inf_norm(mm(d.P, dx)) <= eps * scale) & (jnp.dot(d.q, dx) <= -eps * scale)
+    ok = (inf_norm(mm(d.P, dx)) <= eps * scale) & (jnp.dot(d.q, dx, precision=HIGHEST) <= -eps * scale)
     ok &= inf_norm(mm(d.A, dx)) <= eps * scale
     if Jdx.size:
         ok &= jnp.min(Jdx) >= -eps * scale

@@ -1,0 +1,88 @@
+"""float32 and the equality-eliminating interior point.
+
+Documented float32 tolerance (wbqp_jax.qp.solvers): tol = 1e-4 + rtol 1e-5 · scale on each residual.
+Against float64 references on WBC-shaped levels we assert a relative objective error ≤ 1e-4.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from _qp_fixtures import clarabel_solve, objective, planted, wbc_batch
+from wbqp_jax import QP, Status
+from wbqp_jax.qp import ADMM, InteriorPoint, solve_qp
+
+ELIM = InteriorPoint(eliminate_equalities=True)
+ELIM_TIGHT = InteriorPoint(eliminate_equalities=True, tol=1e-10)
+
+
+def _f32(qp):
+    return jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), qp)
+
+
+def _objectives(qp, X):
+    return np.array([objective(jax.tree_util.tree_map(lambda a: np.asarray(a)[i], qp), X[i]) for i in range(X.shape[0])])
+
+
+def test_eliminated_ipm_float64_matches_clarabel_and_default():
+    qp, star = planted(np.random.default_rng(41), 20, 5, 8)
+    sol = jax.jit(lambda p: solve_qp(p, ELIM_TIGHT))(qp)
+    assert int(sol.status) == Status.SOLVED
+    np.testing.assert_allclose(sol.x, star["x"], atol=1e-8)
+    np.testing.assert_allclose(sol.y, star["y"], atol=1e-7)
+    np.testing.assert_allclose(sol.z, star["z"], atol=1e-7)
+    np.testing.assert_allclose(sol.z_box, star["z_box"], atol=1e-7)
+    x_ref, _, _ = clarabel_solve(qp)
+    np.testing.assert_allclose(sol.x, x_ref, atol=1e-8)
+    # gradients through the eliminated solver equal those of the default one
+    w = np.random.default_rng(0).standard_normal(20)
+
+    def loss(b, solver):
+        return jnp.dot(w, solve_qp(qp.replace(b=b), solver).x)
+
+    g1 = jax.grad(loss)(jnp.asarray(qp.b), ELIM_TIGHT)
+    g2 = jax.grad(loss)(jnp.asarray(qp.b), InteriorPoint(tol=1e-10))
+    np.testing.assert_allclose(g1, g2, atol=1e-6)
+
+
+def test_eliminated_ipm_rank_deficient_A_is_a_status():
+    qp, _ = planted(np.random.default_rng(42), 12, 4, 5, redundant_eq=2)
+    sol = solve_qp(qp, ELIM)
+    assert int(sol.status) == Status.NUMERICAL_ERROR
+    assert np.all(np.isfinite(np.asarray(sol.x)))
+    assert int(solve_qp(qp).status) == Status.SOLVED  # the default handles it
+
+
+def test_float32_wbc_batches():
+    for form in ("full", "reduced"):
+        qp = wbc_batch(43, 16, form)
+        ref = jax.jit(jax.vmap(lambda p: solve_qp(p, InteriorPoint(tol=1e-9))))(qp)
+        f_ref = _objectives(qp, np.asarray(ref.x))
+        # eliminated IPM: every lane solves; ADMM and the default IPM in float32 may stop at MAX_ITER
+        # on the ill-conditioned full form (measured in benchmarks/RESULTS.md) but never lie about it
+        for solver, must_solve in ((ELIM, 1.0), (ADMM(), 0.0), (InteriorPoint(), 0.0)):
+            sol = jax.jit(jax.vmap(lambda p: solve_qp(p, solver)))(_f32(qp))
+            assert sol.x.dtype == jnp.float32
+            status = np.asarray(sol.status)
+            assert np.all(np.isfinite(np.asarray(sol.x)))
+            assert np.isin(status, [Status.SOLVED, Status.MAX_ITER]).all(), (form, solver, status)
+            assert np.mean(status == Status.SOLVED) >= must_solve, (form, solver, status)
+            ok = status == Status.SOLVED
+            f = _objectives(qp, np.asarray(sol.x, np.float64))
+            rel = np.abs(f - f_ref) / np.maximum(1.0, np.abs(f_ref))
+            assert rel[ok].max() <= 1e-4, (form, solver, rel[ok].max())
+
+
+def test_float32_statuses_and_dtype_of_outputs():
+    P = np.eye(2, dtype=np.float32)
+    infeasible = QP(P=P, q=np.zeros(2, np.float32), C=np.ones((1, 2), np.float32), l=np.array([2.0], np.float32),
+                    u=np.array([np.inf], np.float32), ub=np.full(2, 0.5, np.float32))
+    sol = solve_qp(infeasible)
+    assert int(sol.status) == Status.PRIMAL_INFEASIBLE
+    # strictly complementary (z_box = ∓2), so x is determined to the order of the tolerance
+    good = QP(P=P, q=np.array([3.0, -3.0], np.float32), lb=-np.ones(2, np.float32), ub=np.ones(2, np.float32))
+    sol = solve_qp(good)
+    assert int(sol.status) == Status.SOLVED
+    assert sol.x.dtype == jnp.float32 and sol.z_box.dtype == jnp.float32
+    np.testing.assert_allclose(sol.x, [-1.0, 1.0], atol=1e-4)
+    np.testing.assert_allclose(sol.z_box, [-2.0, 2.0], atol=1e-3)
