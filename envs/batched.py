@@ -149,7 +149,7 @@ class BatchedRunner:
             raise RuntimeError("call reset() before step()")
         a = check_actions(actions, (self.num_envs, self.env.action_size))
         self.states, packed = self._step(self.states, jnp.asarray(a, dtype=self.states.obs.dtype))
-        host = np.asarray(packed)  # the one device-to-host transfer of this step
+        host = np.array(packed)  # the one device-to-host transfer of this step (a writable copy: SB3 edits rewards)
         c = self.layout.columns
         terms = host[:, c["terms"]]
         return HostStep(

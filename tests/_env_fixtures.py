@@ -12,4 +12,4 @@ TINY_PUSH = PushConfig(impulse=(5.0, 15.0), first_push=(0.02, 0.04), interval=(0
 
 TINY_PD = EnvConfig(task=Task.BALANCE, action=ActionKind.JOINT_PD, episode_length=12, push=TINY_PUSH)
 TINY_QP = EnvConfig(task=Task.BALANCE, action=ActionKind.QP, episode_length=12, push=TINY_PUSH)
-TINY_WALK_QP = EnvConfig(task=Task.WALK, action=ActionKind.QP, episode_length=12, push=PushConfig(enabled=False))
+TINY_WALK_PD = EnvConfig(task=Task.WALK, action=ActionKind.JOINT_PD, episode_length=12, push=PushConfig(enabled=False))

@@ -278,3 +278,24 @@ def test_step_after_episode_end_needs_reset(single):
     with pytest.raises(RuntimeError, match="reset"):
         single.step(zero)
     assert next_episode_key(single.state).shape == single.state.info["rng"].shape
+
+
+def test_walk_task_samples_commands_into_obs_and_rewards_tracking():
+    from tests._env_fixtures import TINY_WALK_PD
+
+    fns = compiled(TINY_WALK_PD)
+    c = TINY_WALK_PD.command
+    cmds = []
+    for seed in range(3):
+        s = fns.reset(jax.random.PRNGKey(seed))
+        cmd = np.asarray(s.info["command"])
+        cmds.append(cmd)
+        assert c.vx[0] <= cmd[0] <= c.vx[1] and c.vy[0] <= cmd[1] <= c.vy[1]
+        np.testing.assert_allclose(np.asarray(s.obs[-3:]), cmd)  # the command is the last 3 obs entries
+    assert len({tuple(x) for x in cmds}) == 3
+    # tracking reward: standing still scores higher for a zero command than for a fast one
+    s0 = fns.reset(jax.random.PRNGKey(0))
+    still = s0.replace(info=dict(s0.info, command=jnp.zeros(3)))
+    fast = s0.replace(info=dict(s0.info, command=jnp.array([0.6, 0.0, 0.0])))
+    a = jnp.zeros(fns.env.action_size)
+    assert float(fns.step(still, a).metrics["lin_vel"]) > float(fns.step(fast, a).metrics["lin_vel"])

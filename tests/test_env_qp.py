@@ -75,3 +75,22 @@ def test_qp_status_per_env_in_infos_and_steps_are_finite():
             assert isinstance(info["qp_failed"], bool)
     assert dones.all()
     assert all("terminal_observation" in info for info in infos)
+
+
+def test_walk_action_layout_adds_feet_and_contacts():
+    from envs.config import QPActionConfig, Task
+    from envs.factory import humanoid_robot
+    from envs.qp_layer import QPLayer
+
+    layer = QPLayer(humanoid_robot(), QPActionConfig(), Task.WALK)
+    lay = layer.describe()
+    assert layer.action_size == 23
+    assert [k for k in lay] == ["com", "pelvis", "torso", "foot_0", "foot_1", "contact"]
+    assert lay["foot_0"][:2] == (9, 6) and lay["foot_1"][:2] == (15, 6) and lay["contact"][:2] == (21, 2)
+    # a = 0 keeps both feet loaded; a_contact < -0.5 lifts that foot
+    from wbqp_jax.control.sim import initial_data
+
+    data = initial_data(humanoid_robot().robot)
+    ref = layer._reference(data, jnp.zeros(23).at[22].set(-1.0), jnp.array([0.3, 0.0, 0.0]))
+    np.testing.assert_array_equal(np.asarray(ref.contact), [1.0, 0.0])
+    np.testing.assert_allclose(np.asarray(ref.com_vel), [0.3, 0.0, 0.0])

@@ -1,0 +1,81 @@
+"""Training entry points: a short SB3 PPO run completes, checkpoints, saves, loads and resumes; the
+pure-JAX PPO's tiny run completes and each update lowers its loss; evaluation binning."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from tests._env_fixtures import TINY_PD
+from train.config import SB3PPOConfig, TrainConfig
+
+
+def test_sb3_ppo_short_run_saves_loads_and_resumes(tmp_path):
+    from stable_baselines3 import PPO
+
+    from train.ppo import latest_checkpoint, train
+
+    ppo = SB3PPOConfig(n_steps=64, batch_size=64, n_epochs=2)
+    cfg = TrainConfig(env_id="wbqp/HumanoidBalancePD-v0", env=TINY_PD, timesteps=1024, num_envs=4, seed=0,
+                      out_dir=str(tmp_path / "run"), checkpoint_every=512, ppo=ppo)
+    path = train(cfg, progress=False)
+    assert path.exists()
+    ckpt = latest_checkpoint(cfg.out_dir)
+    assert ckpt is not None and ckpt.name == "ppo_1024_steps.zip"
+    model = PPO.load(path, device="cpu")
+    assert model.num_timesteps >= 1024
+    obs = np.zeros((3,) + model.observation_space.shape, np.float32)
+    a, _ = model.predict(obs, deterministic=True)
+    assert a.shape == (3,) + model.action_space.shape
+    run = tmp_path / "run"
+    assert list(run.glob("events.out.tfevents.*")), "no TensorBoard log"
+    header = (run / "progress.csv").read_text().splitlines()[0].split(",")
+    assert "reward_terms/alive" in header and "env/qp_failure_rate" in header
+    assert (run / "monitor.csv").read_text().count("\n") > 2  # episodes were logged
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["timesteps_total"] >= 1024 and summary["wall_clock_s"] > 0
+    # resume: continues from the newest checkpoint to the larger budget
+    path2 = train(dataclasses.replace(cfg, timesteps=2048), resume=True, progress=False)
+    resumed = json.loads((run / "summary.json").read_text())
+    assert resumed["resumed_from"].endswith("ppo_1024_steps.zip")
+    assert PPO.load(path2, device="cpu").num_timesteps >= 2048
+    assert 0 < resumed["timesteps_this_run"] <= 1024 + 256
+
+
+@pytest.mark.timeout(2400)  # compiles rollout + update of the MJX env: minutes on a 2-core CPU
+def test_jax_ppo_tiny_run_completes_and_loss_decreases():
+    from envs.factory import compiled
+    from train.jax_ppo import JaxPPOConfig, make_train
+
+    env = compiled(TINY_PD).env
+    cfg = JaxPPOConfig(num_envs=4, rollout_length=8, epochs=4, minibatches=2, hidden=(32, 32), learning_rate=1e-3)
+    init, iteration = make_train(env, cfg)
+    ts = init(jax.random.PRNGKey(0))
+    p0 = jax.device_get(ts.params)
+    history = []
+    for _ in range(3):
+        ts, m = iteration(ts)
+        history.append(jax.device_get(m))
+    for m in history:
+        assert all(np.isfinite(float(v)) for v in m.values())
+        assert float(m["loss_after"]) < float(m["loss_before"]), m  # each update lowers the PPO loss
+    assert sum(float(m["episodes_done"]) for m in history) >= 4  # 24 steps > 12-step episodes: resets happened
+    moved = jax.tree.map(lambda a, b: float(np.max(np.abs(np.asarray(a) - np.asarray(b)))), p0,
+                         jax.device_get(ts.params))
+    assert max(jax.tree.leaves(moved)) > 0
+
+
+def test_evaluate_summary_bins_success_by_impulse():
+    from train.evaluate import EvalConfig, summarize
+
+    cfg = EvalConfig(impulse_max=60.0, bins=3)
+    res = {"impulse": [5.0, 15.0, 25.0, 45.0, 59.0, 60.0], "success": [True, True, False, False, True, False],
+           "return": [1.0] * 6, "length": [10] * 6, "qp_failure_rate": [0.0] * 6}
+    s = summarize(res, cfg)
+    assert s["episodes_by_bin"] == [2, 1, 3]
+    assert s["success_by_bin"] == [1.0, 0.0, pytest.approx(1 / 3)]
+    assert s["success_rate"] == pytest.approx(0.5)

@@ -1,0 +1,206 @@
+"""Evaluate policies on push recovery: success rate against push impulse, returns, QP failures, a video.
+
+    python -m train.evaluate --model runs/qp/model.zip --baseline scripted --out runs/qp/eval
+    python -m train.evaluate --model scripted --env wbqp/HumanoidBalancePD-v0 --out runs/pd/eval
+
+Protocol (paired: every policy sees the same episodes): `--episodes` lanes, one episode each, seeded
+`seed + i`. Each episode is pushed once at `--push-time` s at the pelvis, horizontally in a random
+direction, for 0.1 s, with an impulse uniform in [0, `--impulse-max`] N·s; it succeeds when the robot
+has not fallen after `--episode-length` policy steps. Success rates are binned by impulse.
+`scripted` means the zero action: over the QP layer that is exactly the closed-loop controller's
+scripted standing targets; over joint PD, the standing pose.
+
+Writes `eval.json` (per-policy metrics and the per-episode table), `push_success.png`, and with
+`--video` an MP4 of lane 0 under the first policy.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+import envs
+from train._runtime import configure_jax
+from train.ppo import env_config, hardware
+
+Policy = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    env_id: str = "wbqp/HumanoidBalance-v0"
+    episodes: int = 32
+    episode_length: int = 150
+    push_time: float = 0.5
+    push_duration: float = 0.1
+    impulse_max: float = 60.0
+    bins: int = 6
+    seed: int = 1000
+
+
+def sweep_config(cfg: EvalConfig) -> envs.EnvConfig:
+    base = env_config(cfg.env_id)
+    push = envs.PushConfig(impulse=(0.0, cfg.impulse_max), first_push=(cfg.push_time, cfg.push_time),
+                           interval=(1e6, 1e6), duration=cfg.push_duration)
+    return dataclasses.replace(base, episode_length=cfg.episode_length, push=push)
+
+
+def load_policy(spec: str, action_size: int) -> Policy:
+    """`scripted` (zero action), an SB3 PPO `.zip`, or pure-JAX PPO `params.pkl` (mean actions, clipped)."""
+    if spec == "scripted":
+        return lambda obs: np.zeros((obs.shape[0], action_size), np.float32)
+    if spec.endswith(".pkl"):
+        from train.jax_ppo import deterministic_policy, load_params
+
+        params, _ = load_params(spec)
+        if params["log_std"].shape != (action_size,):
+            raise ValueError(f"{spec}: policy has {params['log_std'].shape} actions, env has {action_size}")
+        return deterministic_policy(params)
+    from stable_baselines3 import PPO
+
+    model = PPO.load(spec, device="cpu")
+    if model.action_space.shape != (action_size,):
+        raise ValueError(f"{spec}: policy has {model.action_space.shape} actions, env has {action_size}")
+    return lambda obs: np.clip(model.predict(obs, deterministic=True)[0], -1.0, 1.0).astype(np.float32)
+
+
+def run_episodes(cfg: EvalConfig, policy: Policy, *, record_lane0: bool = False) -> dict:
+    """One episode per lane; returns per-episode impulse, success, return, length, QP failure rate."""
+    from envs.batched import BatchedRunner
+
+    runner = BatchedRunner(sweep_config(cfg), cfg.episodes)
+    obs = runner.reset([cfg.seed + i for i in range(cfg.episodes)])
+    n = cfg.episodes
+    finished = np.zeros(n, bool)
+    success = np.zeros(n, bool)
+    impulse = np.zeros(n)
+    ret = np.zeros(n)
+    length = np.zeros(n, int)
+    qp_fail = np.zeros(n)
+    frames_qpos = [np.asarray(runner.states.data.qpos[0])] if record_lane0 else []
+    for _ in range(cfg.episode_length):
+        h = runner.step(policy(obs))
+        obs = h.obs
+        live = ~finished
+        ret[live] += h.reward[live]
+        length[live] += 1
+        qp_fail[live] += h.qp_failed[live]
+        impulse = np.where(live, h.push_impulse, impulse)
+        done = (h.terminated | h.truncated) & live
+        success[done] = h.truncated[done] & ~h.terminated[done]
+        if record_lane0 and not finished[0]:
+            frames_qpos.append(np.asarray(runner.states.data.qpos[0]) if not done[0] else None)
+        finished |= done
+        if finished.all():
+            break
+    frames_qpos = [q for q in frames_qpos if q is not None]
+    return {
+        "impulse": impulse.tolist(),
+        "success": success.tolist(),
+        "return": ret.tolist(),
+        "length": length.tolist(),
+        "qp_failure_rate": (qp_fail / np.maximum(length, 1)).tolist(),
+        "lane0_qpos": [q.tolist() for q in frames_qpos],
+        "policy_dt": runner.env.policy_dt,
+    }
+
+
+def summarize(result: dict, cfg: EvalConfig) -> dict:
+    imp, ok = np.asarray(result["impulse"]), np.asarray(result["success"])
+    edges = np.linspace(0.0, cfg.impulse_max, cfg.bins + 1)
+    idx = np.clip(np.digitize(imp, edges) - 1, 0, cfg.bins - 1)
+    rates = [float(ok[idx == b].mean()) if np.any(idx == b) else None for b in range(cfg.bins)]
+    counts = [int(np.sum(idx == b)) for b in range(cfg.bins)]
+    return {
+        "success_rate": float(ok.mean()),
+        "bin_edges": edges.tolist(),
+        "success_by_bin": rates,
+        "episodes_by_bin": counts,
+        "mean_return": float(np.mean(result["return"])),
+        "mean_length": float(np.mean(result["length"])),
+        "qp_failure_rate": float(np.mean(result["qp_failure_rate"])),
+    }
+
+
+def write_video(qpos: list, path: Path, policy_dt: float, robot) -> None:
+    import imageio.v2 as imageio
+
+    from envs.render import StateRenderer
+
+    r = StateRenderer(robot.mj_model, robot.base_body)
+    stride = max(1, int(round(1.0 / (30 * policy_dt))))
+    fps = 1.0 / (stride * policy_dt)
+    with imageio.get_writer(path, fps=fps) as w:
+        for q in qpos[::stride]:
+            w.append_data(r.render(np.asarray(q)))
+    r.close()
+
+
+def plot(summaries: dict[str, dict], cfg: EvalConfig, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for name, s in summaries.items():
+        edges = np.asarray(s["bin_edges"])
+        mid = 0.5 * (edges[1:] + edges[:-1])
+        y = [np.nan if v is None else v for v in s["success_by_bin"]]
+        ax.plot(mid, y, marker="o", label=name)
+    ax.set_xlabel("push impulse (N·s)")
+    ax.set_ylabel("success rate")
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_title(cfg.env_id)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> None:
+    d = EvalConfig()
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", required=True, help="SB3 .zip, pure-JAX params .pkl, or 'scripted' (zero action)")
+    ap.add_argument("--baseline", action="append", default=[], help="more policies to compare (e.g. scripted)")
+    ap.add_argument("--env", default=d.env_id)
+    ap.add_argument("--episodes", type=int, default=d.episodes)
+    ap.add_argument("--episode-length", type=int, default=d.episode_length)
+    ap.add_argument("--push-time", type=float, default=d.push_time)
+    ap.add_argument("--impulse-max", type=float, default=d.impulse_max)
+    ap.add_argument("--bins", type=int, default=d.bins)
+    ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--out", required=True, help="output folder")
+    ap.add_argument("--video", action="store_true", help="write an MP4 of lane 0 under --model")
+    ap.add_argument("--float32", action="store_true")
+    a = ap.parse_args(argv)
+    configure_jax(float32=a.float32)
+    cfg = EvalConfig(env_id=a.env, episodes=a.episodes, episode_length=a.episode_length, push_time=a.push_time,
+                     impulse_max=a.impulse_max, bins=a.bins, seed=a.seed)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    core = envs.compiled(sweep_config(cfg)).env
+    report: dict = {"config": dataclasses.asdict(cfg), "hardware": hardware(), "policies": {}}
+    summaries = {}
+    for i, spec in enumerate([a.model] + a.baseline):
+        name = "scripted" if spec == "scripted" else f"{Path(spec).parent.name}/{Path(spec).stem}"
+        res = run_episodes(cfg, load_policy(spec, core.action_size), record_lane0=(i == 0 and a.video))
+        if i == 0 and a.video:
+            write_video(res["lane0_qpos"], out / "lane0.mp4", res["policy_dt"], core.robot)
+        res.pop("lane0_qpos")
+        summaries[name] = summarize(res, cfg)
+        report["policies"][name] = {"spec": spec, "summary": summaries[name], "episodes": res}
+        print(f"{name:>12}: success {summaries[name]['success_rate']:.2f}  by impulse bin "
+              f"{summaries[name]['success_by_bin']}  qp failures {summaries[name]['qp_failure_rate']:.3f}")
+    (out / "eval.json").write_text(json.dumps(report, indent=2))
+    plot(summaries, cfg, out / "push_success.png")
+    print(f"wrote {out / 'eval.json'}")
+
+
+if __name__ == "__main__":
+    main()

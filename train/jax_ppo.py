@@ -1,0 +1,366 @@
+"""A compact PPO in pure JAX: rollout and update both on the device, over the same env core and rewards
+as the SB3 path (`envs.core.HumanoidEnv` with same-step autoreset), data-parallel over a device mesh.
+
+    python -m train.jax_ppo --env wbqp/HumanoidBalance-v0 --num-envs 4096 --rollout-length 16 \
+        --iterations 200 --time-budget 540 --float32 --out runs/jax
+
+One iteration (`train_iteration`, one jitted program):
+
+  rollout   T steps of `autoreset_step` for all N envs under the Gaussian policy (lax.scan), storing
+            (obs, a, log π(a|obs), V(obs), r, terminated, done, final_obs)
+  GAE       δ_t = r_t + γ (1 − term_t) V(final_obs_t) − V(obs_t);  A_t = δ_t + γλ (1 − done_t) A_{t+1}
+            (final_obs is the observation before any reset, so a time-limit truncation bootstraps)
+  update    E epochs × M minibatches of the clipped surrogate
+            L = −E[min(ρA, clip(ρ, 1 ± ε)A)] + c_v E[(V − R)²] − c_e H[π],   ρ = π(a|s) / π_old(a|s)
+            with Adam and global-norm gradient clipping.
+
+Actions are sampled unclipped (log-probabilities of the sample, as SB3 does) and clipped to [−1, 1]
+by the env core. Policy: tanh MLP mean, state-independent log std; value: a separate tanh MLP.
+
+Sharding (issue 9): `make_train(env, cfg, mesh)` with a `jax.sharding.Mesh` of axis "data" places the
+env states and the rollout along the env axis on the mesh's devices and replicates the parameters and
+optimizer state; XLA's SPMD partitioner inserts the cross-device reductions of the gradient means.
+With `jax_threefry_partitionable` (JAX's default) the random streams do not depend on the sharding, so
+the sharded run computes the same numbers as the unsharded one (tested on 4 fake CPU devices).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import functools
+import json
+import pickle
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
+
+from envs.config import REWARD_TERMS
+from envs.core import HumanoidEnv, State, autoreset_step
+from wbqp_jax._pytree import pytree_dataclass
+
+
+@dataclasses.dataclass(frozen=True)
+class JaxPPOConfig:
+    """Hyper-parameters of the pure-JAX PPO (static: changing one recompiles)."""
+
+    num_envs: int = 256
+    rollout_length: int = 16
+    epochs: int = 4
+    minibatches: int = 4
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip: float = 0.2
+    vf_coef: float = 0.5
+    ent_coef: float = 0.0
+    max_grad_norm: float = 0.5
+    hidden: tuple[int, ...] = (128, 128)
+    log_std_init: float = -1.0
+    adam_b1: float = 0.9
+    adam_b2: float = 0.999
+    adam_eps: float = 1e-8
+
+    def __post_init__(self) -> None:
+        if (self.num_envs * self.rollout_length) % self.minibatches:
+            raise ValueError("num_envs * rollout_length must be divisible by minibatches")
+
+
+# ---------------------------------------------------------------------------------------- networks
+def _init_mlp(key: jax.Array, sizes: tuple[int, ...], last_scale: float) -> list[dict[str, jax.Array]]:
+    layers = []
+    keys = jax.random.split(key, len(sizes) - 1)
+    for i, (k, n_in, n_out) in enumerate(zip(keys, sizes[:-1], sizes[1:])):
+        scale = last_scale if i == len(sizes) - 2 else float(np.sqrt(2.0))
+        W = jax.nn.initializers.orthogonal(scale)(k, (n_in, n_out))
+        layers.append({"W": W, "b": jnp.zeros(n_out)})
+    return layers
+
+
+def _mlp(layers: list[dict[str, jax.Array]], x: jax.Array) -> jax.Array:
+    for layer in layers[:-1]:
+        x = jnp.tanh(x @ layer["W"] + layer["b"])
+    return x @ layers[-1]["W"] + layers[-1]["b"]
+
+
+def init_params(key: jax.Array, obs_size: int, action_size: int, cfg: JaxPPOConfig) -> dict[str, Any]:
+    k_pi, k_v = jax.random.split(key)
+    return {
+        "pi": _init_mlp(k_pi, (obs_size, *cfg.hidden, action_size), 0.01),
+        "log_std": jnp.full(action_size, cfg.log_std_init),
+        "v": _init_mlp(k_v, (obs_size, *cfg.hidden, 1), 1.0),
+    }
+
+
+def policy_mean(params: dict[str, Any], obs: jax.Array) -> jax.Array:
+    return _mlp(params["pi"], obs)
+
+
+def value(params: dict[str, Any], obs: jax.Array) -> jax.Array:
+    return _mlp(params["v"], obs)[..., 0]
+
+
+def _log_prob(mean: jax.Array, log_std: jax.Array, a: jax.Array) -> jax.Array:
+    z = (a - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z * z - log_std - 0.5 * jnp.log(2.0 * jnp.pi), axis=-1)
+
+
+# ---------------------------------------------------------------------------------------- Adam
+@pytree_dataclass
+class AdamState:
+    m: Any
+    v: Any
+    count: jax.Array
+
+
+def adam_init(params: Any) -> AdamState:
+    zeros = jax.tree.map(jnp.zeros_like, params)
+    return AdamState(m=zeros, v=jax.tree.map(jnp.zeros_like, params), count=jnp.zeros((), jnp.int32))
+
+
+def adam_update(cfg: JaxPPOConfig, grads: Any, state: AdamState, params: Any) -> tuple[Any, AdamState]:
+    """Global-norm clipping, then Adam with bias correction."""
+    gnorm = jnp.sqrt(sum(jnp.sum(g * g) for g in jax.tree.leaves(grads)))
+    scale = jnp.minimum(1.0, cfg.max_grad_norm / (gnorm + 1e-12))
+    grads = jax.tree.map(lambda g: g * scale, grads)
+    count = state.count + 1
+    m = jax.tree.map(lambda m, g: cfg.adam_b1 * m + (1 - cfg.adam_b1) * g, state.m, grads)
+    v = jax.tree.map(lambda v, g: cfg.adam_b2 * v + (1 - cfg.adam_b2) * g * g, state.v, grads)
+    c1 = 1 - cfg.adam_b1 ** count.astype(gnorm.dtype)
+    c2 = 1 - cfg.adam_b2 ** count.astype(gnorm.dtype)
+    params = jax.tree.map(
+        lambda p, m, v: p - cfg.learning_rate * (m / c1) / (jnp.sqrt(v / c2) + cfg.adam_eps), params, m, v
+    )
+    return params, AdamState(m=m, v=v, count=count)
+
+
+# ---------------------------------------------------------------------------------------- training
+@pytree_dataclass
+class TrainState:
+    params: Any
+    opt: AdamState
+    env_states: State
+    key: jax.Array
+
+
+@pytree_dataclass
+class Transition:
+    obs: jax.Array
+    action: jax.Array
+    logp: jax.Array
+    value: jax.Array
+    reward: jax.Array
+    terminated: jax.Array
+    done: jax.Array
+    final_obs: jax.Array
+
+
+def _loss(cfg: JaxPPOConfig, params, batch: Transition, adv: jax.Array, ret: jax.Array):
+    mean = policy_mean(params, batch.obs)
+    logp = _log_prob(mean, params["log_std"], batch.action)
+    ratio = jnp.exp(logp - batch.logp)
+    pg = -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv))
+    v_loss = jnp.mean((value(params, batch.obs) - ret) ** 2)
+    entropy = jnp.sum(params["log_std"] + 0.5 * jnp.log(2 * jnp.pi * jnp.e))
+    total = pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+    return total, {"policy_loss": pg, "value_loss": v_loss, "entropy": entropy}
+
+
+def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
+    """`(init, iteration)`: `init(key) -> TrainState`, `iteration(ts) -> (ts, metrics)`, both jitted.
+
+    With `mesh` (one axis named "data" whose size divides `num_envs`), env states and rollouts are
+    sharded along the env axis and everything else is replicated.
+    """
+    N, T = cfg.num_envs, cfg.rollout_length
+    if mesh is not None:
+        if mesh.axis_names != ("data",):
+            raise ValueError(f"the mesh must have one axis named 'data', got {mesh.axis_names}")
+        if N % mesh.devices.size:
+            raise ValueError(f"num_envs={N} must be divisible by the mesh size {mesh.devices.size}")
+
+    def shard_envs(tree, axis: int = 0):
+        if mesh is None:
+            return tree
+        spec = P(*([None] * axis), "data")
+        return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, NamedSharding(mesh, spec)), tree)
+
+    def init(key: jax.Array) -> TrainState:
+        k_p, k_env, key = jax.random.split(key, 3)
+        params = init_params(k_p, env.obs_size, env.action_size, cfg)
+        states = jax.vmap(env.reset)(jax.random.split(k_env, N))
+        return TrainState(params=params, opt=adam_init(params), env_states=shard_envs(states), key=key)
+
+    def rollout(params, states: State, key: jax.Array):
+        def one(carry, k):
+            states = carry
+            obs = states.obs
+            mean = policy_mean(params, obs)
+            eps = jax.random.normal(k, mean.shape, mean.dtype)
+            a = mean + jnp.exp(params["log_std"]) * eps
+            logp = _log_prob(mean, params["log_std"], a)
+            v = value(params, obs)
+            new_states, out = autoreset_step(env, states, a)
+            new_states = shard_envs(new_states)
+            tr = Transition(obs=obs, action=a, logp=logp, value=v, reward=out.reward,
+                            terminated=out.terminated, done=jnp.maximum(out.terminated, out.truncated),
+                            final_obs=out.final_obs)
+            stats = {name: jnp.mean(out.metrics[name]) for name in REWARD_TERMS}
+            stats["qp_failure_rate"] = jnp.mean(out.qp_failed)
+            stats["episodes_done"] = jnp.sum(tr.done)
+            stats["falls"] = jnp.sum(out.terminated)
+            return new_states, (tr, stats)
+
+        return jax.lax.scan(one, states, jax.random.split(key, T))
+
+    def gae(params, tr: Transition):
+        v_next = value(params, tr.final_obs)
+        delta = tr.reward + cfg.gamma * (1.0 - tr.terminated) * v_next - tr.value
+
+        def back(acc, x):
+            d, done = x
+            acc = d + cfg.gamma * cfg.gae_lambda * (1.0 - done) * acc
+            return acc, acc
+
+        _, adv = jax.lax.scan(back, jnp.zeros_like(delta[0]), (delta, tr.done), reverse=True)
+        return adv, adv + tr.value
+
+    def iteration(ts: TrainState):
+        key, k_roll, k_perm = jax.random.split(ts.key, 3)
+        env_states, (tr, stats) = rollout(ts.params, ts.env_states, k_roll)
+        adv, ret = gae(ts.params, tr)
+        # (T, N, ...) → (N·T, ...), env-major, so each device's block of envs stays contiguous
+        flat = lambda x: jnp.swapaxes(x, 0, 1).reshape((N * T,) + x.shape[2:])  # noqa: E731
+        batch, adv, ret = jax.tree.map(flat, tr), flat(adv), flat(ret)
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        loss_fn = functools.partial(_loss, cfg)
+        loss_before, _ = loss_fn(ts.params, batch, adv, ret)
+        mb = N * T // cfg.minibatches
+
+        def epoch(carry, k):
+            def minibatch(carry, idx):
+                params, opt = carry
+                sub = jax.tree.map(lambda x: x[idx], (batch, adv, ret))
+                (loss, aux), grads = jax.value_and_grad(loss_fn, has_aux=True)(params, *sub)
+                params, opt = adam_update(cfg, grads, opt, params)
+                return (params, opt), dict(aux, loss=loss)
+
+            perm = jax.random.permutation(k, N * T).reshape(cfg.minibatches, mb)
+            return jax.lax.scan(minibatch, carry, perm)
+
+        (params, opt), aux = jax.lax.scan(epoch, (ts.params, ts.opt), jax.random.split(k_perm, cfg.epochs))
+        loss_after, _ = loss_fn(params, batch, adv, ret)
+        metrics = {k: jnp.mean(v) for k, v in aux.items()}
+        metrics.update({k: jnp.mean(v) if k not in ("episodes_done", "falls") else jnp.sum(v)
+                        for k, v in stats.items()})
+        metrics.update(loss_before=loss_before, loss_after=loss_after, mean_reward=jnp.mean(tr.reward),
+                       log_std=jnp.mean(params["log_std"]))
+        return TrainState(params=params, opt=opt, env_states=env_states, key=key), metrics
+
+    if mesh is None:
+        return jax.jit(init), jax.jit(iteration, donate_argnums=0)
+    rep = NamedSharding(mesh, P())
+    return jax.jit(init, out_shardings=None), jax.jit(
+        iteration, donate_argnums=0, out_shardings=(None, rep)
+    )
+
+
+def deterministic_policy(params: dict[str, Any]):
+    """Host-callable `obs (n, obs_size) -> a (n, A)`: the mean action, clipped to [−1, 1]."""
+    f = jax.jit(lambda obs: jnp.clip(policy_mean(params, obs), -1.0, 1.0))
+    return lambda obs: np.asarray(f(jnp.asarray(obs)), dtype=np.float32)
+
+
+def save_params(params: Any, path: Path, meta: dict) -> None:
+    with open(path, "wb") as f:
+        pickle.dump({"params": jax.device_get(params), "meta": meta}, f)
+
+
+def load_params(path: str | Path) -> tuple[Any, dict]:
+    with open(path, "rb") as f:
+        blob = pickle.load(f)
+    return jax.tree.map(jnp.asarray, blob["params"]), blob["meta"]
+
+
+def main(argv: list[str] | None = None) -> None:
+    d = JaxPPOConfig()
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--env", default="wbqp/HumanoidBalance-v0")
+    ap.add_argument("--num-envs", type=int, default=d.num_envs)
+    ap.add_argument("--rollout-length", type=int, default=d.rollout_length)
+    ap.add_argument("--epochs", type=int, default=d.epochs)
+    ap.add_argument("--minibatches", type=int, default=d.minibatches)
+    ap.add_argument("--learning-rate", type=float, default=d.learning_rate)
+    ap.add_argument("--iterations", type=int, default=100)
+    ap.add_argument("--time-budget", type=float, default=None, help="stop after this many seconds of training")
+    ap.add_argument("--episode-length", type=int, default=None)
+    ap.add_argument("--devices", type=int, default=1, help="shard over this many devices (0: all)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--float32", action="store_true")
+    ap.add_argument("--out", required=True, help="output folder")
+    a = ap.parse_args(argv)
+
+    from train._runtime import configure_jax
+
+    configure_jax(float32=a.float32)
+    from envs.factory import make_env
+    from train.ppo import env_config, hardware
+
+    cfg = JaxPPOConfig(num_envs=a.num_envs, rollout_length=a.rollout_length, epochs=a.epochs,
+                       minibatches=a.minibatches, learning_rate=a.learning_rate)
+    env = make_env(env_config(a.env, a.episode_length))
+    n_dev = len(jax.devices()) if a.devices == 0 else a.devices
+    mesh = Mesh(np.asarray(jax.devices()[:n_dev]), ("data",)) if n_dev > 1 else None
+    init, iteration = make_train(env, cfg, mesh)
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    ts = init(jax.random.PRNGKey(a.seed))
+    jax.block_until_ready(ts)
+    t_init = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    ts, m = iteration(ts)
+    jax.block_until_ready(m)
+    t_compile = time.perf_counter() - t0  # first iteration: compile + run
+    steps_per_iter = cfg.num_envs * cfg.rollout_length
+    log = open(out / "metrics.jsonl", "w")
+    t_train = time.perf_counter()
+    done_iters = 1
+    for it in range(1, a.iterations):
+        if a.time_budget is not None and time.perf_counter() - t_train > a.time_budget:
+            break
+        t_it = time.perf_counter()
+        ts, m = iteration(ts)
+        m = jax.device_get(m)
+        dt = time.perf_counter() - t_it
+        done_iters += 1
+        row = {k: float(v) for k, v in m.items()}
+        row.update(iteration=it, env_steps=(it + 1) * steps_per_iter, iter_s=dt,
+                   steps_per_s=steps_per_iter / dt, wall_s=time.perf_counter() - t_train)
+        log.write(json.dumps(row) + "\n")
+        log.flush()
+        if it % 10 == 0:
+            print(f"it {it:4d}  steps {row['env_steps']:>9d}  {row['steps_per_s']:>9.0f} steps/s  "
+                  f"reward {row['mean_reward']:+.3f}  falls {row['falls']:.0f}  loss {row['loss_after']:.4f}",
+                  flush=True)
+    log.close()
+    wall = time.perf_counter() - t_train
+    save_params(ts.params, out / "params.pkl", {"env_id": a.env, "config": dataclasses.asdict(cfg)})
+    summary = {
+        "env_id": a.env, "config": dataclasses.asdict(cfg), "devices": n_dev, "float32": a.float32,
+        "init_s": t_init, "first_iteration_s (compile+run)": t_compile, "iterations": done_iters,
+        "env_steps": done_iters * steps_per_iter, "train_wall_s_after_first": wall,
+        "steps_per_s_after_first": (done_iters - 1) * steps_per_iter / wall if wall > 0 else None,
+        "hardware": hardware(),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(json.dumps(summary, indent=2))
+
+
+if __name__ == "__main__":
+    main()
