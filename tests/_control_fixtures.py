@@ -23,6 +23,6 @@ def behaviour(name: str, controller: str = "qp", duration: float | None = None):
 
 @functools.lru_cache(maxsize=None)
 def pushed(controller: str, magnitude: float, duration: float = 2.0):
-    """Standing robot pushed with `magnitude` N·s forward and to the left (2 lanes)."""
-    pushes, _ = push_grid([magnitude], [0.0, 90.0])
+    """Standing robot pushed with `magnitude` N·s to the left and to the right (2 lanes)."""
+    pushes, _ = push_grid([magnitude], [90.0, 270.0])
     return run_behaviour("push", humanoid(), controller=controller, batch=BATCH, pushes=pushes, duration=duration)

@@ -59,9 +59,9 @@ def test_qp_squat_tracks_height():
     assert np.sqrt(np.mean((z - z_ref) ** 2)) < 5e-3
 
 
-@pytest.mark.parametrize("magnitude", [20.0])
-def test_qp_survives_push(magnitude):
-    r = pushed("qp", magnitude)
+def test_qp_survives_lateral_push():
+    """20 N·s sideways at the pelvis (0.37 m/s for 54.6 kg), both directions: no fall, no violation."""
+    r = pushed("qp", 20.0)
     _sane(r)
     assert r.outcome.survived.all(), f"fell: lanes {np.nonzero(~r.outcome.survived)[0]} at {r.outcome.fall_time}"
     # the push really moved the robot, and it came back near the reference
@@ -70,13 +70,12 @@ def test_qp_survives_push(magnitude):
     assert r.outcome.qp_failure_rate.max() < 0.05
 
 
-def test_joint_pd_baseline_stands_but_is_weaker():
+def test_joint_pd_baseline_stands_and_is_not_better():
     r = behaviour("stand", "pd", duration=1.0)
     assert not r.outcome.nan.any() and r.outcome.survived.all()
     assert r.outcome.torque_violation.max() == 0.0  # clipped by construction
-    strong = pushed("pd", 40.0)
-    qp = pushed("qp", 40.0)
-    assert strong.outcome.survived.sum() <= qp.outcome.survived.sum()
+    pd, qp = pushed("pd", 20.0), pushed("qp", 20.0)
+    assert pd.outcome.survived.sum() <= qp.outcome.survived.sum()
 
 
 def test_qp_weight_shift_single_leg():

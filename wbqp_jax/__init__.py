@@ -17,6 +17,7 @@ from wbqp_jax.tasks import (
 )
 from wbqp_jax.formulation import Layout, Pinning, Regularization
 from wbqp_jax.hierarchy import Formulation, HierarchySolution, Stack, solve_hierarchy, solve_weighted
+from wbqp_jax.control import JointPD, Targets, WholeBodyController, controller_step
 
 __all__ = [
     "BoxCorners", "Robot", "Support", "load_humanoid", "load_robot",
@@ -25,4 +26,5 @@ __all__ = [
     "PostureTask",
     "Layout", "Pinning", "Regularization",
     "Formulation", "HierarchySolution", "Stack", "solve_hierarchy", "solve_weighted",
-    "QP", "Solution", "Status", "solve_qp", "InteriorPoint", "ADMM", "Implicit", "Relaxed"]
+    "QP", "Solution", "Status", "solve_qp", "InteriorPoint", "ADMM", "Implicit", "Relaxed",
+    "WholeBodyController", "Targets", "controller_step", "JointPD"]

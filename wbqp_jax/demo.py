@@ -30,8 +30,8 @@ def _parse(argv):
                    help="behaviour(s) to run (repeatable; default: all). 'push' is the push sweep vs joint PD")
     p.add_argument("--batch", type=int, default=4,
                    help="robots simulated in parallel per behaviour; also the number of push directions (default 4)")
-    p.add_argument("--magnitudes", type=float, nargs="+", default=[10.0, 20.0, 30.0, 40.0],
-                   help="push sweep impulses in N·s (default 10 20 30 40)")
+    p.add_argument("--magnitudes", type=float, nargs="+", default=[5.0, 10.0, 15.0, 20.0, 30.0],
+                   help="push sweep impulses in N·s (default 5 10 15 20 30)")
     p.add_argument("--control-every", type=int, default=None,
                    help="physics steps (2 ms) per control tick (default 5: 100 Hz)")
     p.add_argument("--no-video", action="store_true", help="skip the MP4")
@@ -96,10 +96,11 @@ def main(argv=None) -> int:
     print("first calls compile the controller (a minute or more on a small CPU; cached for later runs)")
 
     dt = robot.dt * ce
+    push_duration = 1.0 if a.quick else 2.0  # the push acts at 0.5 s
     geo_ticks = {}
     for n in names:
         if n == "push":
-            geo_ticks[n] = 2 * len(mags) * (int(round((duration or 2.0) / dt)))
+            geo_ticks[n] = 2 * len(mags) * int(round(push_duration / dt))
         else:
             ref, _ = B.BEHAVIOURS[n].reference(B.refs.standing_geometry(robot), dt)
             geo_ticks[n] = min(ref.n_ticks, int(round(duration / dt))) if duration else ref.n_ticks
@@ -112,7 +113,7 @@ def main(argv=None) -> int:
             if n == "push":
                 for ctrl_name in ("qp", "pd"):
                     sweeps[ctrl_name] = push_sweep(robot, ctrl_name, magnitudes=mags, directions=dirs,
-                                                   duration=duration or 2.0, control_every=ce, progress=bar.update)
+                                                   duration=push_duration, control_every=ce, progress=bar.update)
                 continue
             results[n] = B.run_behaviour(n, robot, controller="qp", batch=batch, control_every=ce,
                                          duration=duration, progress=bar.update)
