@@ -15,10 +15,12 @@ The matrix is symmetric, so the vector-Jacobian product solves it once with the 
     q̄ = −u,   P̄ = −½(u xᵀ + x uᵀ),   Ā = −(y uᵀ + v xᵀ),   b̄ = v,
     C̄ = −z uᵀ − ((D_l + D_u) t) xᵀ,   l̄ = D_l t,   ū = D_u t,   lb̄ = D_lb t_box,   ub̄ = D_ub t_box.
 
-The system is solved with one Cholesky factor of K + εI + AᵀA/δ (ε, δ tiny; safe for redundant
-equalities and singular K) and `refine` steps of iterative refinement towards δ = ε = 0 that reuse the
-factor. Lanes whose status is not SOLVED or MAX_ITER get zero gradients (their "solution" is not a
-solution); every gradient is finite.
+The solve keeps w = D_c (C u − z̄) as an unknown (so a huge D on an active row never multiplies a
+cancelling difference) and takes one LU factor of the Ruiz-equilibrated (n + m_eq + m_in)-square
+system with a ±ε quasi-definite shift (safe for redundant equalities and singular K), reused for
+`refine` steps of iterative refinement towards ε = 0. The forward solver's factor is of the
+*regularized* step matrix at the penultimate iterate, so it is not reused here. Lanes whose status is
+not SOLVED or MAX_ITER get zero gradients (their "solution" is not a solution); every gradient is finite.
 """
 
 from __future__ import annotations

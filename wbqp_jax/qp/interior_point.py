@@ -110,13 +110,36 @@ class _Elimination:
     full_rank: jax.Array
 
 
+def _unit_upper_solve(U, R):
+    """X with U X = R for unit upper-triangular U (m × m), without a triangular solve.
+
+    U = I + N with N strictly upper, hence nilpotent: U⁻¹ = (I − N)(I + N²)(I + N⁴)···, ⌈log₂ m⌉
+    factors, so the solve is ~2 log₂ m matrix products plus one refinement step. XLA:CPU's
+    triangular solve with a matrix right-hand side is pathologically slow under `vmap`
+    (≈10 ms per 60 × 50 solve); matrix products batch well on CPU and GPU.
+    """
+    m = U.shape[0]
+    N = jnp.triu(U, 1)
+
+    def apply_inv(V):
+        V = V - mm(N, V)
+        Nk = mm(N, N)
+        for _ in range(max(0, int(np.ceil(np.log2(max(m, 2)))) - 1)):
+            V = V + mm(Nk, V)
+            Nk = mm(Nk, Nk)
+        return V
+
+    X = apply_inv(R)
+    return X + apply_inv(R - X - mm(N, X))
+
+
 def _eliminate(d0: Dense, dtype):
     n, m = d0.n, d0.m_eq
     lu, _, perm = jax.lax.linalg.lu(d0.A.T)
     L = jnp.tril(lu[:, :m], -1) + jnp.eye(n, m, dtype=dtype)
     U = jnp.triu(lu[:m, :m])
     L1, L2 = L[:m], L[m:]
-    X = jax.scipy.linalg.solve_triangular(L1.T, L2.T, lower=False, unit_diagonal=True)
+    X = _unit_upper_solve(L1.T, L2.T)
     Zt = jnp.concatenate([-X, jnp.eye(n - m, dtype=dtype)])
     t = jax.scipy.linalg.solve_triangular(U.T, d0.b, lower=True)
     xt1 = jax.scipy.linalg.solve_triangular(L1.T, t, lower=False, unit_diagonal=True)

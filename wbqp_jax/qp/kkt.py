@@ -327,13 +327,7 @@ def converged(r: Residuals, tol, rtol):
 
 
 # ----------------------------------------------------------------------------------------------
-# Linear algebra: the regularized, reduced KKT system.
-#
-#     [K   Aᵀ ] [dx]   [r1]            K symmetric PSD (P + JᵀDJ + ρI)
-#     [A  −δI ] [dy] = [r2]     ⇔     (K + AᵀA/δ) dx = r1 + Aᵀ r2 / δ,   dy = (A dx − r2)/δ
-#
-# One Cholesky factor of the n × n matrix per system; `refine` steps of iterative refinement against
-# a target system (e.g. δ = 0) reuse that factor.
+# Dense factorizations.
 
 
 def chol_factor(M):
@@ -342,24 +336,6 @@ def chol_factor(M):
 
 def chol_solve(L, r):
     return jax.scipy.linalg.cho_solve((L, True), r)
-
-
-def solve_reduced(L, A, delta, r1, r2):
-    """Solve the regularized system with the factor L of K + AᵀA/δ."""
-    dx = chol_solve(L, r1 + mm(A.T, r2) / delta)
-    dy = (mm(A, dx) - r2) / delta
-    return dx, dy
-
-
-def solve_refined(L, K_apply, A, delta, delta_target, r1, r2, steps):
-    """Solve [K Aᵀ; A −δ_t I][dx; dy] = [r1; r2] by refinement from the factor of the δ-regularized one."""
-    dx, dy = solve_reduced(L, A, delta, r1, r2)
-    for _ in range(steps):
-        e1 = r1 - K_apply(dx) - mm(A.T, dy)
-        e2 = r2 - mm(A, dx) + delta_target * dy
-        cx, cy = solve_reduced(L, A, delta, e1, e2)
-        dx, dy = dx + cx, dy + cy
-    return dx, dy
 
 
 # ----------------------------------------------------------------------------------------------
