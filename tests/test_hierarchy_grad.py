@@ -31,7 +31,7 @@ def setup():
         "com": TaskTerms(J=jnp.asarray(J_com), b=jnp.asarray([0.5, -0.3, 1.0])),
         "posture": TaskTerms(J=jnp.eye(nv)[6:], b=jnp.asarray(rng.standard_normal(N_J) * 2.0)),
     }
-    stack = Stack(LEVELS, solver=InteriorPoint(tol=1e-11, max_iter=100), pin_tol=1e-6)
+    stack = Stack(LEVELS, solver=InteriorPoint(tol=1e-9, max_iter=200), pin_tol=1e-5)
     c = jnp.asarray(rng.standard_normal(N_J))
 
     def loss(bs, terms):

@@ -25,16 +25,23 @@ and its implicit derivative are defined); the last level adds `Stack.reg_final` 
 
 Work reuse. All K level QPs are built with identical shapes (every task row of the stack appears in every
 level: as objective rows with weight 0 outside its level, as pin rows released with ±inf bounds until its
-level is solved), so the levels run in one `lax.scan` (one compiled solver, not K) and each level is warm
+level is solved; the last level's rows are never pinned and get no pin rows), so the levels run in one `lax.scan` (one compiled solver, not K) and each level is warm
 started from the previous level's primal-dual solution (`Stack.warm_start`).
+
+Scaling. Each level QP is handed to the solver row-equilibrated (`formulation.scale_rows`: every row of
+`A` and `C` divided by its infinity norm) and in scaled variables `x̃ = x / D` (`formulation.scale_variables`,
+D from the supported weight and the torque limits: λ ~ m g / (N_S N_P), F_s ~ m g / N_S, tau ~ τ_max / 10).
+Both are exact reformulations (same minimizer); without them the interior point lost accuracy on the
+humanoid's levels (masses ~50, λ ~ 70 N next to O(1) accelerations) and failed with NUMERICAL_ERROR.
 
 Failure. A level is accepted when its solve returns finite `x` and status `SOLVED` (or `MAX_ITER` with primal
 residual ≤ ε, i.e. a feasible, possibly suboptimal point). Otherwise the level is flagged (`fallback`) and
 **the previous level's solution is kept** and this level's rows are not pinned; before level 0 the previous
 solution is the zero-torque, contact-free point `tau = 0, λ = 0, qdd = H⁻¹(−bias)` (dynamically consistent).
 A level whose tasks cannot be met still returns its least-squares best; `met` flags levels whose weighted
-task error exceeds `Stack.task_tol`. Non-finite inputs give zero `tau, qdd, F_s, λ` with status
-`NUMERICAL_ERROR`, never NaN.
+task error exceeds `Stack.task_tol`. A task row holding NaN/inf is zeroed and its level reported as
+`NUMERICAL_ERROR` + fallback (the other levels are solved normally). Non-finite robot terms give zero
+`tau, qdd, F_s, λ` with status `NUMERICAL_ERROR`, never NaN.
 """
 
 from __future__ import annotations
@@ -337,6 +344,18 @@ def solve_hierarchy(
       `HierarchySolution`. Differentiable in reverse mode with respect to every array of `terms`, `tasks`
       and `weights`, including the paths through the pinned `b*` of higher levels.
     """
+    # float32 matmuls on GPUs default to TF32, too coarse for these KKT systems (ENVIRONMENT.md).
+    with jax.default_matmul_precision("highest"):
+        return _solve_hierarchy(stack=stack, terms=terms, tasks=tasks, weights=weights, layout=layout)
+
+
+def _solve_hierarchy(
+    stack: Stack,
+    terms: Any,
+    tasks: Any,
+    weights: Mapping[str, Any] | None = None,
+    layout: Layout | None = None,
+) -> HierarchySolution:
     p = _prepare(stack, terms, tasks, weights, layout)
     layout, J, b, w, rterms, dtype, D = p.layout, p.J, p.b, p.w, p.rterms, p.dtype, p.D
     K, M = stack.n_levels, J.shape[0]
@@ -422,8 +441,12 @@ def _prepare(stack, terms, tasks, weights, layout) -> _Prepared:
     regs = [stack.reg] * (K - 1) + [_add_reg(stack.reg, stack.reg_final)]
     reg_arr = jnp.asarray([[r.tau, r.qdd, r.lam] for r in regs], dtype)
 
+    # Rows of the last level are never pinned: only the rows of levels 0..K-2 get pin rows.
+    pin_idx = np.flatnonzero(row_level < K - 1)
+
     def build_x(rows, pinned, b_star, reg_w):
-        pins = Pins(J=J, b=jnp.where(pinned, b_star, 0.0), tol=jnp.where(pinned, eps, jnp.inf))
+        pinned, b_star = pinned[pin_idx], b_star[pin_idx]
+        pins = Pins(J=J[pin_idx], b=jnp.where(pinned, b_star, 0.0), tol=jnp.where(pinned, eps, jnp.inf))
         qp = _level_qp(stack, layout, terms, rterms, Objective(J=J, b=b, w=rows * w), pins, Regularization())
         P_reg, q_reg = _reg_terms(stack, layout, rterms, reg_w, dtype)
         return scale_rows(qp.replace(P=qp.P + P_reg, q=qp.q + q_reg))
@@ -530,6 +553,19 @@ def solve_weighted(
     priorities leak: a lower level's target moves higher levels' achieved accelerations. Returns a
     `HierarchySolution` whose per-level fields all report the single solve.
     """
+    # float32 matmuls on GPUs default to TF32, too coarse for these KKT systems (ENVIRONMENT.md).
+    with jax.default_matmul_precision("highest"):
+        return _solve_weighted(stack=stack, terms=terms, tasks=tasks, level_weights=level_weights, weights=weights, layout=layout)
+
+
+def _solve_weighted(
+    stack: Stack,
+    terms: Any,
+    tasks: Any,
+    level_weights: Sequence[float] | jax.Array | None = None,
+    weights: Mapping[str, Any] | None = None,
+    layout: Layout | None = None,
+) -> HierarchySolution:
     p = _prepare(stack, terms, tasks, weights, layout)
     layout, J, b, w, row_level, sizes, rterms, dtype = p.layout, p.J, p.b, p.w, p.row_level, p.sizes, p.rterms, p.dtype
     K = stack.n_levels

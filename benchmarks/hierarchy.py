@@ -1,0 +1,395 @@
+"""Benchmark of the strict-priority cascade on the embedded 30-joint humanoid, side by side with CPU peers.
+
+The cascade (4 levels, `wbqp_jax.solve_hierarchy`, reduced formulation: 68 variables per level):
+  0 contacts (6-D zero acceleration of each support foot; weight = active)
+  1 COM acceleration + centroidal angular momentum rate
+  2 pelvis orientation + swing foot (right foot, 6-D; weight = 1 − active[right])
+  3 posture (30 joints) + the final regularization
+States: the standing keyframe with random joint offsets/velocities per lane and mixed contact states
+(double, left-only, right-only support), random task feed-forwards.
+
+For every batch size it reports, in separate columns: the compile time (first call, lower + compile), the
+steady-state time of the dynamics + task terms (`inputs`), of the cascade alone (`solve`), and of both
+(`tick`), the per-lane time, mean iterations per level and the fraction of lanes with every level SOLVED.
+Batch 1 is a plain `jit` (no vmap). At batch 1 it also measures work reuse between levels (warm start on /
+off) and the full formulation (110 variables).
+
+Peers (CPU, float64, one problem at a time, in the same run): the same cascade solved level by level by PIQP
+and by ProxQP (dense), each level's QP built by `wbqp_jax.hierarchy.level_problem` from that peer's own
+previous levels (so it is the peer's own cascade). Their time is setup + solve of the four levels; building
+the QPs (a jitted JAX call) is excluded from the peers' time and reported separately — that favours the
+peers. Tolerance `--tol` (absolute) for everyone in float64; float32 runs of ours use the solver's float32
+defaults and a pin tolerance of 1e-3.
+
+    python benchmarks/hierarchy.py --quick
+    python benchmarks/hierarchy.py --batches 1 64 512 --out benchmarks/out/hierarchy_cpu
+    python benchmarks/hierarchy.py --batches 1 64 512 1024 4096 8192 --dtype float32 --out benchmarks/out/hierarchy_gpu
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import time
+
+import numpy as np
+
+
+def parse():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="short run: batches 1 8, few repeats, 5 peer problems")
+    ap.add_argument("--batches", type=int, nargs="+", default=[1, 8, 64, 512, 1024, 4096, 8192])
+    ap.add_argument("--dtype", choices=["float32", "float64"], default="float64")
+    ap.add_argument("--tol", type=float, default=1e-6, help="absolute solver tolerance (float64)")
+    ap.add_argument("--repeats", type=int, default=20)
+    ap.add_argument("--peer-problems", type=int, default=20, help="states whose cascade each CPU peer solves")
+    ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp"])
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="benchmarks/out/hierarchy", help="output prefix: PREFIX.json and PREFIX.md")
+    a = ap.parse_args()
+    if a.quick:
+        a.batches = [1, 8] if a.batches == ap.get_default("batches") else a.batches
+        a.repeats = min(a.repeats, 5)
+        a.peer_problems = min(a.peer_problems, 5)
+    return a
+
+
+# ----------------------------------------------------------------------------------------------------------
+# The scenario
+# ----------------------------------------------------------------------------------------------------------
+
+
+def scenario():
+    """`(robot, tasks, levels)` of the 4-level humanoid cascade."""
+    from wbqp_jax import dynamics as dyn
+    from wbqp_jax import tasks as T
+    from wbqp_jax.robots import load_humanoid
+
+    robot = load_humanoid()
+    tasks = dict(
+        contact_left=T.FrameTask(dyn.frame(robot, "left_foot"), name="contact_left"),
+        contact_right=T.FrameTask(dyn.frame(robot, "right_foot"), name="contact_right"),
+        com=T.ComTask(),
+        angular_momentum=T.AngularMomentumTask(),
+        pelvis=T.FrameOrientationTask(dyn.frame(robot, "pelvis"), name="pelvis"),
+        swing=T.FrameTask(dyn.frame(robot, "right_foot"), name="swing"),
+        posture=T.PostureTask.create(robot),
+    )
+    levels = (
+        (tasks["contact_left"], tasks["contact_right"]),
+        (tasks["com"], tasks["angular_momentum"]),
+        (tasks["pelvis"], tasks["swing"]),
+        (tasks["posture"],),
+    )
+    return robot, tasks, levels
+
+
+FIELDS = {"com": "acc", "angular_momentum": "rate", "pelvis": "alpha", "swing": "acc", "posture": "qdd"}
+
+
+def make_inputs(robot, tasks):
+    """`inputs(qpos, qvel, active, ff) -> (terms, task_terms, weights)` for one robot (jittable)."""
+    from mujoco import mjx
+
+    from wbqp_jax import dynamics as dyn
+
+    m = robot.m
+
+    def inputs(qpos, qvel, active, ff):
+        d = dyn.forward_terms(m, mjx.make_data(m).replace(qpos=qpos, qvel=qvel))
+        terms = dyn.whole_body_terms(robot, m, d, active)
+        out = {}
+        for name, task in tasks.items():
+            if name.startswith("contact"):
+                target = task.contact_target(qpos.dtype)
+            else:
+                target = task.hold_target(robot, m, d, kp=20.0, kd=5.0)
+                f = FIELDS[name]
+                target = target.replace(**{f: getattr(target, f) + ff[name]})
+            out[name] = task.evaluate(robot, m, d, target)
+        weights = {"contact_left": active[0], "contact_right": active[1], "swing": 1.0 - active[1]}
+        return terms, out, weights
+
+    return inputs
+
+
+def states(robot, batch, seed, dtype):
+    rng = np.random.default_rng(seed)
+    mm = robot.mj_model
+    qpos = np.tile(mm.key_qpos[0], (batch, 1))
+    qpos[:, 7:] += 0.03 * rng.standard_normal((batch, mm.nq - 7))
+    qvel = 0.1 * rng.standard_normal((batch, mm.nv))
+    modes = np.array([[1.0, 1.0], [1.0, 0.0], [0.0, 1.0]])
+    active = modes[np.arange(batch) % 3]
+    sizes = {"com": 3, "angular_momentum": 3, "pelvis": 3, "swing": 6, "posture": mm.nu}
+    ff = {k: 0.3 * rng.standard_normal((batch, n)) for k, n in sizes.items()}
+    cast = lambda a: np.asarray(a, dtype)  # noqa: E731
+    return cast(qpos), cast(qvel), cast(active), {k: cast(v) for k, v in ff.items()}
+
+
+# ----------------------------------------------------------------------------------------------------------
+# Timing helpers
+# ----------------------------------------------------------------------------------------------------------
+
+
+def timed(f, args, repeats):
+    """(compile seconds, median steady-state ms, result) of a jitted `f`."""
+    import jax
+
+    t0 = time.perf_counter()
+    out = f(*args)
+    jax.block_until_ready(out)
+    compile_s = time.perf_counter() - t0
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = f(*args)
+        jax.block_until_ready(out)
+        ts.append(time.perf_counter() - t0)
+    return compile_s, 1e3 * statistics.median(ts), out
+
+
+def lane(tree, i):
+    import jax
+
+    return jax.tree_util.tree_map(lambda a: a[i], tree)
+
+
+# ----------------------------------------------------------------------------------------------------------
+# CPU peers: the same cascade, level by level
+# ----------------------------------------------------------------------------------------------------------
+
+
+def _dense(qp):
+    n = qp.q.shape[0]
+    g = lambda a, shape: np.zeros(shape) if a is None else np.asarray(a, np.float64)  # noqa: E731
+    return dict(
+        P=g(qp.P, (n, n)), q=g(qp.q, n), A=g(qp.A, (0, n)), b=g(qp.b, 0), C=g(qp.C, (0, n)),
+        l=g(qp.l, 0), u=g(qp.u, 0), lb=g(qp.lb, n), ub=g(qp.ub, n),
+    )
+
+
+def peer_solve(name, qp, tol):
+    """Setup + solve one dense QP with a CPU peer; returns (x, seconds, solved)."""
+    d = _dense(qp)
+    if name == "piqp":
+        import piqp
+
+        t0 = time.perf_counter()
+        s = piqp.DenseSolver()
+        s.settings.eps_abs, s.settings.eps_rel = tol, 0.0
+        s.setup(np.asfortranarray(d["P"]), d["q"], np.asfortranarray(d["A"]), d["b"], np.asfortranarray(d["C"]),
+                d["l"], d["u"], d["lb"], d["ub"])
+        st = s.solve()
+        dt = time.perf_counter() - t0
+        return np.array(s.result.x), dt, st == piqp.PIQP_SOLVED
+    if name == "proxqp":
+        import proxsuite
+
+        big = 1e20  # ProxQP takes large finite numbers for "no bound"
+        clip = lambda a: np.clip(a, -big, big)  # noqa: E731
+        n, m_eq, m_in = d["q"].shape[0], d["A"].shape[0], d["C"].shape[0]
+        t0 = time.perf_counter()
+        s = proxsuite.proxqp.dense.QP(n, m_eq, m_in, box_constraints=True)
+        s.settings.eps_abs, s.settings.eps_rel = tol, 0.0
+        s.settings.verbose = False
+        s.init(d["P"], d["q"], d["A"], d["b"], d["C"], clip(d["l"]), clip(d["u"]), clip(d["lb"]), clip(d["ub"]))
+        s.solve()
+        dt = time.perf_counter() - t0
+        ok = s.results.info.status == proxsuite.proxqp.QPSolverOutput.PROXQP_SOLVED
+        return np.array(s.results.x), dt, ok
+    raise ValueError(f"unknown peer {name!r}")
+
+
+def peer_cascade(name, stack, build_level, J_levels, terms, tt, w, tol):
+    """Solve the cascade level by level with a peer; returns (seconds in the peer, build seconds, ok, tau)."""
+    import jax.numpy as jnp
+
+    from wbqp_jax.hierarchy import level_variables
+
+    pinned, t_peer, t_build, ok = [], 0.0, 0.0, True
+    for k in range(stack.n_levels):
+        t0 = time.perf_counter()
+        qp = build_level[k](terms, tt, w, tuple(pinned))
+        qp = type(qp)(**{f: None if getattr(qp, f) is None else np.asarray(getattr(qp, f)) for f in
+                         ("P", "q", "A", "b", "C", "l", "u", "lb", "ub")})
+        t_build += time.perf_counter() - t0
+        x, dt, solved = peer_solve(name, qp, tol)
+        t_peer += dt
+        ok &= bool(solved)
+        v = level_variables(stack, terms, jnp.asarray(x))
+        pinned.append(J_levels[k](tt) @ v.qdd)
+    return t_peer, t_build, ok, np.asarray(v.tau)
+
+
+# ----------------------------------------------------------------------------------------------------------
+
+
+def main():
+    args = parse()
+    import jax
+
+    if args.dtype == "float64":
+        jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+
+    from wbqp_jax.formulation import Layout
+    from wbqp_jax.hierarchy import Formulation, Stack, level_problem, solve_hierarchy
+    from wbqp_jax.qp.problem import Status
+    from wbqp_jax.qp.solvers import InteriorPoint
+
+    dtype = np.float64 if args.dtype == "float64" else np.float32
+    robot, tasks, levels = scenario()
+    if dtype == np.float64:
+        solver, pin_tol = InteriorPoint(tol=args.tol), max(1e-5, 10 * args.tol)
+    else:
+        solver, pin_tol = InteriorPoint(), 1e-3
+    stack = Stack(levels, solver=solver, pin_tol=pin_tol)
+    inputs = make_inputs(robot, tasks)
+    layout = Layout.create(n_j=robot.mj_model.nu, n_s=2, n_p=4, n_f=4)
+    dev = jax.devices()[0]
+    hw = dict(
+        platform=dev.platform,
+        device=getattr(dev, "device_kind", str(dev)),
+        cpu=_cpu_name(),
+        cores=os.cpu_count(),
+        jax=jax.__version__,
+        python=platform.python_version(),
+    )
+    print(f"# hierarchy benchmark: {hw}, dtype {args.dtype}, tol {args.tol if dtype == np.float64 else 'f32 default'}")
+
+    def solve_fn(st):
+        return lambda terms, tt, w: solve_hierarchy(st, terms, tt, w, layout=layout)
+
+    rows = []
+    for batch in args.batches:
+        qpos, qvel, active, ff = states(robot, batch, args.seed, dtype)
+        if batch == 1:
+            one = lambda a: jax.tree_util.tree_map(lambda x: jnp.asarray(x[0]), a)  # noqa: E731
+            ins = (one(qpos), one(qvel), one(active), one(ff))
+            f_in = jax.jit(inputs)
+            f_solve = jax.jit(solve_fn(stack))
+            f_tick = jax.jit(lambda *a: solve_fn(stack)(*inputs(*a)))
+        else:
+            ins = (jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(active), jax.tree_util.tree_map(jnp.asarray, ff))
+            f_in = jax.jit(jax.vmap(inputs))
+            f_solve = jax.jit(jax.vmap(solve_fn(stack)))
+            f_tick = jax.jit(jax.vmap(lambda *a: solve_fn(stack)(*inputs(*a))))
+        c_in, t_in, probs = timed(f_in, ins, args.repeats)
+        c_solve, t_solve, sol = timed(f_solve, probs, args.repeats)
+        c_tick, t_tick, _ = timed(f_tick, ins, args.repeats)
+        status = np.asarray(sol.status).reshape(-1, stack.n_levels)
+        iters = np.asarray(sol.iterations).reshape(-1, stack.n_levels)
+        row = dict(
+            batch=batch, compile_inputs_s=c_in, compile_solve_s=c_solve, compile_tick_s=c_tick,
+            inputs_ms=t_in, solve_ms=t_solve, tick_ms=t_tick, solve_us_per_lane=1e3 * t_solve / batch,
+            iterations_per_level=iters.mean(axis=0).round(2).tolist(),
+            solved_fraction=float(np.mean(np.all(status == Status.SOLVED, axis=1))),
+            fallback_fraction=float(np.mean(np.any(np.asarray(sol.fallback).reshape(-1, stack.n_levels), axis=1))),
+        )
+        if batch == 1:
+            for label, st in (("cold_levels", Stack(levels, solver=solver, pin_tol=pin_tol, warm_start=False)),
+                              ("full_formulation", Stack(levels, solver=solver, pin_tol=pin_tol,
+                                                         formulation=Formulation.FULL))):
+                _, t_v, s_v = timed(jax.jit(solve_fn(st)), probs, args.repeats)
+                row[f"{label}_solve_ms"] = t_v
+                row[f"{label}_iterations"] = np.asarray(s_v.iterations).tolist()
+                row[f"{label}_solved"] = bool(np.all(np.asarray(s_v.status) == Status.SOLVED))
+        rows.append(row)
+        print(json.dumps(row))
+
+    peers = {}
+    if args.peers and dtype == np.float64:
+        qpos, qvel, active, ff = states(robot, args.peer_problems, args.seed + 1, dtype)
+        f_in = jax.jit(inputs)
+        f_solve = jax.jit(solve_fn(stack))
+        build_level = [
+            jax.jit(lambda terms, tt, w, pinned, k=k: level_problem(stack, terms, tt, k, pinned, w, layout))
+            for k in range(stack.n_levels)
+        ]
+        names = [[t.name for t in level] for level in levels]
+        J_levels = [(lambda tt, n=n: jnp.concatenate([tt[x].J for x in n])) for n in names]
+        ours, per = [], {p: dict(t=[], build=[], ok=0, dtau=[]) for p in args.peers}
+        for i in range(args.peer_problems):
+            terms, tt, w = f_in(*(jax.tree_util.tree_map(lambda a: jnp.asarray(a[i]), x) for x in (qpos, qvel, active, ff)))
+            _, t_ours, s = timed(f_solve, (terms, tt, w), max(3, args.repeats // 4))
+            ours.append(t_ours)
+            for p in args.peers:
+                peer_cascade(p, stack, build_level, J_levels, terms, tt, w, args.tol)  # warm the builders
+                t_p, t_b, ok, tau = peer_cascade(p, stack, build_level, J_levels, terms, tt, w, args.tol)
+                per[p]["t"].append(1e3 * t_p)
+                per[p]["build"].append(1e3 * t_b)
+                per[p]["ok"] += int(ok)
+                per[p]["dtau"].append(float(np.max(np.abs(tau - np.asarray(s.tau)))))
+        peers["ours_solve_ms_median"] = statistics.median(ours)
+        for p, r in per.items():
+            peers[p] = dict(
+                cascade_ms_median=statistics.median(r["t"]),
+                build_ms_median=statistics.median(r["build"]),
+                solved=f"{r['ok']}/{args.peer_problems}",
+                max_abs_tau_difference_vs_ours=max(r["dtau"]),
+            )
+        print(json.dumps(peers))
+
+    result = dict(hardware=hw, dtype=args.dtype, tol=args.tol, pin_tol=pin_tol, batches=rows, peers=peers)
+    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+    with open(args.out + ".json", "w") as fh:
+        json.dump(result, fh, indent=1)
+    with open(args.out + ".md", "w") as fh:
+        fh.write(markdown(result))
+    print(markdown(result))
+
+
+def markdown(r) -> str:
+    hw = r["hardware"]
+    lines = [
+        f"Hardware: {hw['device']} ({hw['platform']}; CPU {hw['cpu']}, {hw['cores']} cores), jax {hw['jax']}, "
+        f"{r['dtype']}, tol {r['tol']}, pin_tol {r['pin_tol']}",
+        "",
+        "| batch | compile solve (s) | compile tick (s) | inputs (ms) | cascade solve (ms) | tick (ms) | µs / lane | iterations / level | all SOLVED |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for b in r["batches"]:
+        lines.append(
+            f"| {b['batch']} | {b['compile_solve_s']:.1f} | {b['compile_tick_s']:.1f} | {b['inputs_ms']:.2f} | "
+            f"{b['solve_ms']:.2f} | {b['tick_ms']:.2f} | {b['solve_us_per_lane']:.1f} | "
+            f"{b['iterations_per_level']} | {100 * b['solved_fraction']:.0f} % |"
+        )
+    b1 = next((b for b in r["batches"] if b["batch"] == 1), None)
+    if b1 is not None:
+        lines += [
+            "",
+            f"Batch 1 work reuse: warm-started levels {b1['solve_ms']:.2f} ms (iterations {b1['iterations_per_level']}) "
+            f"vs cold levels {b1['cold_levels_solve_ms']:.2f} ms (iterations {b1['cold_levels_iterations']}); "
+            f"full formulation (110 variables) {b1['full_formulation_solve_ms']:.2f} ms "
+            f"(iterations {b1['full_formulation_iterations']}, all solved: {b1['full_formulation_solved']}).",
+        ]
+    if r["peers"]:
+        p = r["peers"]
+        lines += ["", "| solver (CPU, float64, one state) | cascade (4 levels) ms, median | solved | max |Δtau| vs ours |",
+                  "|---|---|---|---|",
+                  f"| wbqp_jax solve_hierarchy (jit) | {p['ours_solve_ms_median']:.2f} | | |"]
+        for name in ("piqp", "proxqp"):
+            if name in p:
+                q = p[name]
+                lines.append(f"| {name} level by level (setup + solve; QP building {q['build_ms_median']:.2f} ms excluded) | "
+                             f"{q['cascade_ms_median']:.2f} | {q['solved']} | {q['max_abs_tau_difference_vs_ours']:.1e} |")
+    return "\n".join(lines) + "\n"
+
+
+def _cpu_name() -> str:
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+if __name__ == "__main__":
+    main()
