@@ -216,6 +216,9 @@ def run_behaviour(name: str, robot: Robot, *, controller: str = "qp", batch: int
         pushes = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch, *jnp.shape(x))), pushes)
     if pushes is None:
         pushes = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (batch, *jnp.shape(x))), Push.none())
+    # strong-typed float arrays: a weak-typed leaf would compile a second program for the same shapes
+    d0_dtype = jnp.zeros(()).dtype
+    pushes = jax.tree_util.tree_map(lambda x: jnp.asarray(np.asarray(x), dtype=d0_dtype), pushes)
     n_lanes = int(np.asarray(pushes.impulse).shape[0])
     ctrl = ctrl if ctrl is not None else (default_controller(robot) if controller == "qp" else None)
     noise = base_vel_noise if spec.pushes is None and np.all(np.asarray(pushes.impulse) == 0) else 0.0
