@@ -19,7 +19,7 @@ and by ProxQP (dense), each level's QP built by `wbqp_jax.hierarchy.level_proble
 previous levels (so it is the peer's own cascade). Their time is setup + solve of the four levels; building
 the QPs (a jitted JAX call) is excluded from the peers' time and reported separately — that favours the
 peers. Tolerance `--tol` (absolute) for everyone in float64; float32 runs of ours use the solver's float32
-defaults and a pin tolerance of 1e-3.
+defaults, a pin tolerance of 1e-2 and regularization 1e-3 (every level) + 1e-2 (last level).
 
     python benchmarks/hierarchy.py --quick
     python benchmarks/hierarchy.py --batches 1 64 512 --out benchmarks/out/hierarchy_cpu
@@ -236,7 +236,7 @@ def main():
         jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
 
-    from wbqp_jax.formulation import Layout
+    from wbqp_jax.formulation import Layout, Regularization
     from wbqp_jax.hierarchy import Formulation, Stack, level_problem, solve_hierarchy
     from wbqp_jax.qp.problem import Status
     from wbqp_jax.qp.solvers import InteriorPoint
@@ -245,9 +245,13 @@ def main():
     robot, tasks, levels = scenario()
     if dtype == np.float64:
         solver, pin_tol = InteriorPoint(tol=args.tol), max(1e-5, 10 * args.tol)
+        regs = {}
     else:
-        solver, pin_tol = InteriorPoint(), 1e-3
-    stack = Stack(levels, solver=solver, pin_tol=pin_tol)
+        # float32: the float64 regularization (1e-5) is below float32 resolution next to P ~ 1e2 and leaves
+        # the upper levels ill-conditioned; 1e-3 / 1e-2 and a 1e-2 band let levels 0-2 converge on the CPU.
+        solver, pin_tol = InteriorPoint(), 1e-2
+        regs = dict(reg=Regularization(1e-3, 1e-3, 1e-3), reg_final=Regularization(1e-2, 1e-2, 1e-2))
+    stack = Stack(levels, solver=solver, pin_tol=pin_tol, **regs)
     inputs = make_inputs(robot, tasks)
     layout = Layout.create(n_j=robot.mj_model.nu, n_s=2, n_p=4, n_f=4)
     dev = jax.devices()[0]
@@ -291,9 +295,9 @@ def main():
             fallback_fraction=float(np.mean(np.any(np.asarray(sol.fallback).reshape(-1, stack.n_levels), axis=1))),
         )
         if batch == 1:
-            for label, st in (("cold_levels", Stack(levels, solver=solver, pin_tol=pin_tol, warm_start=False)),
+            for label, st in (("cold_levels", Stack(levels, solver=solver, pin_tol=pin_tol, warm_start=False, **regs)),
                               ("full_formulation", Stack(levels, solver=solver, pin_tol=pin_tol,
-                                                         formulation=Formulation.FULL))):
+                                                         formulation=Formulation.FULL, **regs))):
                 _, t_v, s_v = timed(jax.jit(solve_fn(st)), probs, args.repeats)
                 row[f"{label}_solve_ms"] = t_v
                 row[f"{label}_iterations"] = np.asarray(s_v.iterations).tolist()
