@@ -35,13 +35,13 @@ def measure(action: str, batch: int, steps: int, repeats: int, episode_length: i
 
     from envs.config import ActionKind, EnvConfig
     from envs.core import autoreset_step
-    from envs.factory import make_env
+    from envs.factory import make_env, replicated_robot
 
     cfg = EnvConfig(action=ActionKind(action), episode_length=episode_length)
-    env = make_env(cfg)
     if batch % devices:
         raise ValueError(f"batch {batch} must be divisible by --devices {devices}")
     mesh = Mesh(np.asarray(jax.devices()[:devices]), ("data",)) if devices > 1 else None
+    env = make_env(cfg, replicated_robot(mesh) if mesh is not None else None)
 
     def shard(tree):  # data parallel: the env axis split over the mesh (no-op on one device)
         if mesh is None:

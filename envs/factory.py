@@ -35,9 +35,17 @@ def make_layer(config: EnvConfig, robot: EnvRobot) -> ActionLayer:
     raise ValueError(f"unknown action kind {config.action!r}; use one of {[a.value for a in ActionKind]}")
 
 
-def make_env(config: EnvConfig) -> HumanoidEnv:
-    """A fresh (uncompiled) pure env core for `config` on the embedded humanoid."""
-    robot = humanoid_robot()
+def replicated_robot(mesh: jax.sharding.Mesh) -> EnvRobot:
+    """The embedded humanoid with its MJX model replicated over `mesh` (for sharded programs: a model
+    committed to one device cannot be closed over by a computation that spans the mesh)."""
+    base = humanoid_robot().robot
+    m = jax.device_put(base.m, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec()))
+    return EnvRobot(dataclasses.replace(base, m=m), keyframe="stand")
+
+
+def make_env(config: EnvConfig, robot: EnvRobot | None = None) -> HumanoidEnv:
+    """A fresh (uncompiled) pure env core for `config` on the embedded humanoid (or on `robot`)."""
+    robot = humanoid_robot() if robot is None else robot
     return HumanoidEnv(config, robot, make_layer(config, robot))
 
 

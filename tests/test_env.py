@@ -78,6 +78,7 @@ def test_seeding_is_deterministic(single):
     assert not np.array_equal(o1, o3)
 
 
+@pytest.mark.timeout(2400)  # compiles the single and the batched step: > 15 min on the loaded 2-core VM
 def test_vector_env_equals_single_env_lane_by_lane(single):
     """Lane i of a vector env seeded s replays a single env seeded s + i, across an autoreset."""
     n, seed, T = 2, 11, CFG.episode_length + 4

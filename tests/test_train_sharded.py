@@ -23,14 +23,14 @@ import numpy as np
 from jax.sharding import Mesh
 sys.path.insert(0, os.environ["WBQP_ROOT"])
 from tests._env_fixtures import TINY_PD
-from envs.factory import make_env
+from envs.factory import make_env, replicated_robot
 from train.jax_ppo import JaxPPOConfig, make_train
 
 assert len(jax.devices()) == 4, jax.devices()
-env = make_env(TINY_PD)
 cfg = JaxPPOConfig(num_envs=4, rollout_length=4, epochs=1, minibatches=2, hidden=(16,))
 results = {}
 for name, mesh in (("plain", None), ("sharded", Mesh(np.asarray(jax.devices()), ("data",)))):
+    env = make_env(TINY_PD, replicated_robot(mesh) if mesh is not None else None)
     init, iteration = make_train(env, cfg, mesh)
     ts = init(jax.random.PRNGKey(0))
     ts, m = iteration(ts)

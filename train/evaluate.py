@@ -19,14 +19,17 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-import envs
+os.environ.setdefault("MUJOCO_GL", "egl")  # headless rendering; must precede the first `import mujoco`
+
+import envs  # noqa: E402
 from train._runtime import configure_jax
-from train.ppo import env_config, hardware
+from train.ppo import env_config, hardware  # noqa: E402
 
 Policy = Callable[[np.ndarray], np.ndarray]
 
@@ -190,16 +193,19 @@ def main(argv: list[str] | None = None) -> None:
     for i, spec in enumerate([a.model] + a.baseline):
         name = "scripted" if spec == "scripted" else f"{Path(spec).parent.name}/{Path(spec).stem}"
         res = run_episodes(cfg, load_policy(spec, core.action_size), record_lane0=(i == 0 and a.video))
-        if i == 0 and a.video:
-            write_video(res["lane0_qpos"], out / "lane0.mp4", res["policy_dt"], core.robot)
-        res.pop("lane0_qpos")
+        lane0 = res.pop("lane0_qpos")
         summaries[name] = summarize(res, cfg)
         report["policies"][name] = {"spec": spec, "summary": summaries[name], "episodes": res}
         print(f"{name:>12}: success {summaries[name]['success_rate']:.2f}  by impulse bin "
               f"{summaries[name]['success_by_bin']}  qp failures {summaries[name]['qp_failure_rate']:.3f}")
-    (out / "eval.json").write_text(json.dumps(report, indent=2))
+        (out / "eval.json").write_text(json.dumps(report, indent=2))  # after every policy: nothing is lost
+        if i == 0:
+            video = (lane0, res["policy_dt"])
     plot(summaries, cfg, out / "push_success.png")
     print(f"wrote {out / 'eval.json'}")
+    if a.video:  # last: an EGL teardown crash (seen once on the CPU VM) cannot cost the metrics
+        write_video(video[0], out / "lane0.mp4", video[1], core.robot)
+        print(f"wrote {out / 'lane0.mp4'}")
 
 
 if __name__ == "__main__":

@@ -175,7 +175,8 @@ def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
     """`(init, iteration)`: `init(key) -> TrainState`, `iteration(ts) -> (ts, metrics)`, both jitted.
 
     With `mesh` (one axis named "data" whose size divides `num_envs`), env states and rollouts are
-    sharded along the env axis and everything else is replicated.
+    sharded along the env axis and everything else is replicated. Build `env` on
+    `envs.factory.replicated_robot(mesh)` so that its closed-over MJX model lives on every device.
     """
     N, T = cfg.num_envs, cfg.rollout_length
     if mesh is not None:
@@ -308,14 +309,14 @@ def main(argv: list[str] | None = None) -> None:
     from train._runtime import configure_jax
 
     configure_jax(float32=a.float32)
-    from envs.factory import make_env
+    from envs.factory import make_env, replicated_robot
     from train.ppo import env_config, hardware
 
     cfg = JaxPPOConfig(num_envs=a.num_envs, rollout_length=a.rollout_length, epochs=a.epochs,
                        minibatches=a.minibatches, learning_rate=a.learning_rate)
-    env = make_env(env_config(a.env, a.episode_length))
     n_dev = len(jax.devices()) if a.devices == 0 else a.devices
     mesh = Mesh(np.asarray(jax.devices()[:n_dev]), ("data",)) if n_dev > 1 else None
+    env = make_env(env_config(a.env, a.episode_length), replicated_robot(mesh) if mesh is not None else None)
     init, iteration = make_train(env, cfg, mesh)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
