@@ -86,7 +86,7 @@ def main():
         raise ValueError(f"unknown solver {name!r}")
 
     for form in args.forms:
-        qp_np = wbc_batch(args.seed, max_b, form)
+        qp_np = wbc_batch(args.seed, max(max_b, args.peer_problems), form)
         ref_obj = _reference_objectives(qp_np, min(8, max_b))
         for dtype in dtypes:
             dt = jnp.dtype(dtype)
@@ -107,7 +107,8 @@ def main():
                     iters = np.atleast_1d(np.asarray(sol.iterations))
                     x = np.atleast_2d(np.asarray(sol.x, np.float64))
                     k = min(len(ref_obj), B)
-                    obj_err = max(abs(_obj(qp_np, i, x[i]) - ref_obj[i]) / max(1.0, abs(ref_obj[i])) for i in range(k))
+                    obj_err = max((abs(_obj(qp_np, i, x[i]) - ref_obj[i]) / max(1.0, abs(ref_obj[i])) for i in range(k)),
+                                  default=float("nan"))
                     row.update(form=form, dtype=dtype, solver=name, batch=B, per_qp_us=row["steady_s"] / B * 1e6,
                                iters_median=float(np.median(iters)), iters_max=int(iters.max()),
                                fail_rate=float(np.mean(status != Status.SOLVED)), rel_obj_err_vs_clarabel=obj_err)
@@ -121,7 +122,11 @@ def main():
                         rows.append(row)
                         print(json.dumps(row), flush=True)
         for peer in [p for p in args.peers if p != "qpax"]:
-            row = _cpu_peer(peer, qp_np, min(args.peer_problems, max_b), args.tol)
+            try:
+                row = _cpu_peer(peer, qp_np, args.peer_problems, args.tol)
+            except ImportError as e:
+                print(f"skipping {peer}: {e}", flush=True)
+                continue
             row.update(form=form, dtype="float64", batch=1)
             rows.append(row)
             print(json.dumps(row), flush=True)
@@ -169,14 +174,18 @@ def _reference_objectives(qp_np, k):
     from wbqp_jax.qp.problem import QP
 
     out = []
-    for i in range(k):
-        _, obj, _ = clarabel_solve(QP(**_dense_fields(qp_np, i)), tol=1e-10)
-        out.append(obj)
+    try:
+        for i in range(k):
+            _, obj, _ = clarabel_solve(QP(**_dense_fields(qp_np, i)), tol=1e-10)
+            out.append(obj)
+    except ImportError:  # no clarabel on this machine: no accuracy column
+        return []
     return out
 
 
 def _cpu_peer(peer, qp_np, k, tol):
     times, iters, fails = [], [], 0
+    _PEERS[peer](_dense_fields(qp_np, 0), tol)  # warm-up (imports, first-call allocations), untimed
     for i in range(k):
         g = _dense_fields(qp_np, i)
         t = time.perf_counter()
