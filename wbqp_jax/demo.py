@@ -79,7 +79,7 @@ def main(argv=None) -> int:
 
     from wbqp_jax.control import behaviours as B
     from wbqp_jax.control import plotting
-    from wbqp_jax.control.render import RenderUnavailable, render_video
+    from wbqp_jax.control.render import RenderUnavailable, render_video_subprocess
     from wbqp_jax.control.sweep import push_sweep
 
     out = Path(a.out)
@@ -177,8 +177,9 @@ def main(argv=None) -> int:
     if not a.no_video and results:
         qpos = np.concatenate([r.log.qpos[0] for r in results.values()])
         try:
-            path = render_video(robot, qpos, out / "demo.mp4", dt=dt, fps=20 if not a.quick else 10,
-                                width=480, height=360)
+            path = render_video_subprocess(qpos, out / "demo.mp4", dt=dt, fps=20 if not a.quick else 10,
+                                           width=480, height=360,
+                                           robot_xml=None if a.robot == "humanoid30" else str(Path(a.robot).resolve()))
             print(f"wrote video {path} ({', '.join(results)})")
         except RenderUnavailable as e:
             print(f"no video: {e}. The plots above were still written.")

@@ -190,12 +190,13 @@ def body_positions(robot: Robot, qpos: np.ndarray, bodies: tuple[int, ...]) -> n
 def run_behaviour(name: str, robot: Robot, *, controller: str = "qp", batch: int = 1,
                   control_every: int = CONTROL_EVERY, pushes: Push | None = None,
                   duration: float | None = None, ctrl: WholeBodyController | None = None,
-                  progress: Callable[[int], None] | None = None, base_vel_noise: float = 0.05) -> BehaviourResult:
+                  progress: Callable[[int], None] | None = None, base_vel_noise: float = 0.0) -> BehaviourResult:
     """Run behaviour `name` with `controller` ("qp" or "pd") on `batch` lanes.
 
     Lanes differ by their push (the `push` behaviour spreads `batch` directions; pass `pushes`, a
-    batched `Push`, to choose them) and, for behaviours without a push, by a random initial base
-    velocity of `base_vel_noise` m/s (lane 0 unperturbed). `duration` truncates the schedule (seconds).
+    batched `Push`, to choose them) and, for behaviours without a push, optionally by a random initial
+    base velocity of `base_vel_noise` m/s (lane 0 unperturbed; default 0: identical lanes — a kick of
+    the base alone makes the planted feet slip at t = 0). `duration` truncates the schedule (seconds).
     """
     if name not in BEHAVIOURS:
         raise ValueError(f"unknown behaviour {name!r}; choose from {sorted(BEHAVIOURS)}")

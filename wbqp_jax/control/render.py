@@ -71,3 +71,50 @@ def render_video(robot: Robot, qpos: np.ndarray, path: str | os.PathLike, *, dt:
     except Exception as e:  # noqa: BLE001 - a missing ffmpeg backend
         raise RenderUnavailable(f"could not write {path}: {e}") from e
     return path
+
+
+def render_video_subprocess(qpos: np.ndarray, path: str | os.PathLike, *, dt: float, fps: int = 30,
+                            width: int = 480, height: int = 360, robot_xml: str | None = None,
+                            timeout: float = 900.0) -> Path:
+    """`render_video` of the embedded humanoid (or `robot_xml`) in a fresh process with
+    `MUJOCO_GL=egl` (unless set): MuJoCo picks its GL backend at import, so a process that imported
+    mujoco without it cannot render offscreen. Raises `RenderUnavailable` with the child's message."""
+    import subprocess
+    import sys
+    import tempfile
+
+    path = Path(path)
+    with tempfile.TemporaryDirectory() as tmp:
+        npz = Path(tmp) / "traj.npz"
+        np.savez(npz, qpos=np.asarray(qpos), dt=dt, fps=fps, width=width, height=height,
+                 robot_xml=robot_xml or "")
+        env = dict(os.environ)
+        env.setdefault("MUJOCO_GL", "egl")
+        env.setdefault("JAX_PLATFORMS", "cpu")
+        proc = subprocess.run([sys.executable, "-m", "wbqp_jax.control.render", str(npz), str(path)], env=env,
+                              capture_output=True, text=True, timeout=timeout)
+    if proc.returncode != 0:
+        msg = (proc.stdout + proc.stderr).strip().splitlines()
+        raise RenderUnavailable(msg[-1] if msg else f"renderer exited with {proc.returncode}")
+    return path
+
+
+def _main(argv: list[str]) -> int:
+    from wbqp_jax.robots import load_humanoid, load_robot, BoxCorners
+
+    z = np.load(argv[0])
+    xml = str(z["robot_xml"])
+    robot = load_humanoid() if not xml else load_robot(xml, supports=("left_foot", "right_foot"), lattice=BoxCorners())
+    try:
+        render_video(robot, z["qpos"], argv[1], dt=float(z["dt"]), fps=int(z["fps"]), width=int(z["width"]),
+                     height=int(z["height"]))
+    except RenderUnavailable as e:
+        print(f"RenderUnavailable: {e}")
+        return 3
+    return 0
+
+
+if __name__ == "__main__":
+    import sys
+
+    raise SystemExit(_main(sys.argv[1:]))
