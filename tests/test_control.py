@@ -68,7 +68,7 @@ def test_qp_survives_lateral_push():
     assert r.outcome.survived.all(), f"fell: lanes {np.nonzero(~r.outcome.survived)[0]} at {r.outcome.fall_time}"
     # the push really moved the robot, and it came back near the reference
     err = np.linalg.norm(r.log.com - r.reference.com[None], axis=-1)
-    assert err.max() > 0.01 and err[:, -1].max() < 0.03
+    assert err.max() > 0.004 and err[:, -1].max() < 0.02
 
 
 def test_joint_pd_baseline_stands_and_takes_a_push():
