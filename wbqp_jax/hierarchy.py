@@ -48,6 +48,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -322,6 +323,19 @@ def _reg_terms(stack: Stack, layout: Layout, rterms: Any, reg_w: jax.Array, dtyp
     return jnp.diag(d), jnp.zeros((L.n_var,), dtype)
 
 
+def _highest_precision(fn):
+    """Run `fn` with float32 matmuls at full precision: on GPUs they default to TF32, too coarse for
+    these KKT systems (ENVIRONMENT.md)."""
+
+    @functools.wraps(fn)
+    def wrapped(*args, **kwargs):
+        with jax.default_matmul_precision("highest"):
+            return fn(*args, **kwargs)
+
+    return wrapped
+
+
+@_highest_precision
 def solve_hierarchy(
     stack: Stack,
     terms: Any,
@@ -344,18 +358,6 @@ def solve_hierarchy(
       `HierarchySolution`. Differentiable in reverse mode with respect to every array of `terms`, `tasks`
       and `weights`, including the paths through the pinned `b*` of higher levels.
     """
-    # float32 matmuls on GPUs default to TF32, too coarse for these KKT systems (ENVIRONMENT.md).
-    with jax.default_matmul_precision("highest"):
-        return _solve_hierarchy(stack=stack, terms=terms, tasks=tasks, weights=weights, layout=layout)
-
-
-def _solve_hierarchy(
-    stack: Stack,
-    terms: Any,
-    tasks: Any,
-    weights: Mapping[str, Any] | None = None,
-    layout: Layout | None = None,
-) -> HierarchySolution:
     p = _prepare(stack, terms, tasks, weights, layout)
     layout, J, b, w, rterms, dtype, D = p.layout, p.J, p.b, p.w, p.rterms, p.dtype, p.D
     K, M = stack.n_levels, J.shape[0]
@@ -537,6 +539,7 @@ def _finish(stack, layout, terms, rterms, x, J, row_level, sizes, outs) -> Hiera
     )
 
 
+@_highest_precision
 def solve_weighted(
     stack: Stack,
     terms: Any,
@@ -553,19 +556,6 @@ def solve_weighted(
     priorities leak: a lower level's target moves higher levels' achieved accelerations. Returns a
     `HierarchySolution` whose per-level fields all report the single solve.
     """
-    # float32 matmuls on GPUs default to TF32, too coarse for these KKT systems (ENVIRONMENT.md).
-    with jax.default_matmul_precision("highest"):
-        return _solve_weighted(stack=stack, terms=terms, tasks=tasks, level_weights=level_weights, weights=weights, layout=layout)
-
-
-def _solve_weighted(
-    stack: Stack,
-    terms: Any,
-    tasks: Any,
-    level_weights: Sequence[float] | jax.Array | None = None,
-    weights: Mapping[str, Any] | None = None,
-    layout: Layout | None = None,
-) -> HierarchySolution:
     p = _prepare(stack, terms, tasks, weights, layout)
     layout, J, b, w, row_level, sizes, rterms, dtype = p.layout, p.J, p.b, p.w, p.row_level, p.sizes, p.rterms, p.dtype
     K = stack.n_levels
