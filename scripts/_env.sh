@@ -4,10 +4,10 @@ ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 VENV="${WBQP_VENV:-$ROOT/.venv}"
 
 find_python() {
-    local candidates=(python3.13 python3.12)
+    local candidates=(python3.12 python3.13)
     if command -v pyenv >/dev/null 2>&1; then
         local root; root="$(pyenv root)"
-        candidates+=("$root"/versions/3.13*/bin/python3.13 "$root"/versions/3.12*/bin/python3.12)
+        candidates+=("$root"/versions/3.12*/bin/python3.12 "$root"/versions/3.13*/bin/python3.13)
     fi
     for c in "${candidates[@]}"; do
         if command -v "$c" >/dev/null 2>&1 && "$c" -c 'import sys; sys.exit(sys.version_info < (3, 12))' 2>/dev/null; then
