@@ -63,27 +63,12 @@ def parse():
 
 
 def scenario():
-    """`(robot, tasks, levels)` of the 4-level humanoid cascade."""
-    from wbqp_jax import dynamics as dyn
-    from wbqp_jax import tasks as T
+    """`(robot, tasks, levels)` of the 4-level humanoid cascade (`wbqp_jax.tasks.biped_cascade`)."""
     from wbqp_jax.robots import load_humanoid
+    from wbqp_jax.tasks import biped_cascade
 
     robot = load_humanoid()
-    tasks = dict(
-        contact_left=T.FrameTask(dyn.frame(robot, "left_foot"), name="contact_left"),
-        contact_right=T.FrameTask(dyn.frame(robot, "right_foot"), name="contact_right"),
-        com=T.ComTask(),
-        angular_momentum=T.AngularMomentumTask(),
-        pelvis=T.FrameOrientationTask(dyn.frame(robot, "pelvis"), name="pelvis"),
-        swing=T.FrameTask(dyn.frame(robot, "right_foot"), name="swing"),
-        posture=T.PostureTask.create(robot),
-    )
-    levels = (
-        (tasks["contact_left"], tasks["contact_right"]),
-        (tasks["com"], tasks["angular_momentum"]),
-        (tasks["pelvis"], tasks["swing"]),
-        (tasks["posture"],),
-    )
+    tasks, levels = biped_cascade(robot)
     return robot, tasks, levels
 
 

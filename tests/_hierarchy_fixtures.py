@@ -221,30 +221,13 @@ def reference_solve(qp, solver: str = "clarabel", tol: float = 1e-10) -> np.ndar
 
 
 def humanoid_cascade_setup(dtype=np.float64):
-    """`(robot, tasks, levels)`: the embedded humanoid and the 4-level stack of the benchmark —
-    0 contacts (both feet), 1 COM + centroidal angular momentum, 2 pelvis orientation + swing foot
-    (the right foot; weight 0 while it is in contact), 3 posture."""
-    from wbqp_jax import dynamics as dyn
-    from wbqp_jax import tasks as T
+    """`(robot, tasks, levels)`: the embedded humanoid and the 4-level stack of the benchmark
+    (`wbqp_jax.tasks.biped_cascade`: contacts > COM + angular momentum > pelvis + right swing foot > posture)."""
     from wbqp_jax.robots import load_humanoid
+    from wbqp_jax.tasks import biped_cascade
 
     robot = load_humanoid()
-    lf, rf = (T.FrameTask(dyn.frame(robot, n), name=f"contact_{side}") for n, side in zip(FEET, ("left", "right")))
-    tasks = dict(
-        contact_left=lf,
-        contact_right=rf,
-        com=T.ComTask(),
-        angular_momentum=T.AngularMomentumTask(),
-        pelvis=T.FrameOrientationTask(dyn.frame(robot, "pelvis"), name="pelvis"),
-        swing=T.FrameTask(dyn.frame(robot, "right_foot"), name="swing"),
-        posture=T.PostureTask.create(robot),
-    )
-    levels = (
-        (tasks["contact_left"], tasks["contact_right"]),
-        (tasks["com"], tasks["angular_momentum"]),
-        (tasks["pelvis"], tasks["swing"]),
-        (tasks["posture"],),
-    )
+    tasks, levels = biped_cascade(robot, feet=FEET)
     return robot, tasks, levels
 
 

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import abc
 import dataclasses
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
@@ -120,6 +120,10 @@ class Task(abc.ABC):
 
     name: str
     rows: tuple[int, ...]
+    coords: ClassVar[int] = 3  # rows of the task's natural coordinates, which `rows` selects from
+
+    def __post_init__(self):
+        object.__setattr__(self, "rows", _check_rows(self.rows, self.coords, self.name))
 
     @property
     def dim(self) -> int:
@@ -157,9 +161,6 @@ class ComTask(Task):
     rows: tuple[int, ...] = (0, 1, 2)
     momentum: bool = False
 
-    def __post_init__(self):
-        object.__setattr__(self, "rows", _check_rows(self.rows, 3, self.name))
-
     def evaluate(self, robot, m, d, target: PointTarget) -> TaskTerms:
         c = dyn.centroidal(robot, m, d)
         e = target.pos - c.com
@@ -182,9 +183,6 @@ class AngularMomentumTask(Task):
     name: str = "angular_momentum"
     rows: tuple[int, ...] = (0, 1, 2)
 
-    def __post_init__(self):
-        object.__setattr__(self, "rows", _check_rows(self.rows, 3, self.name))
-
     def evaluate(self, robot, m, d, target: MomentumTarget) -> TaskTerms:
         c = dyn.centroidal(robot, m, d)
         b = target.rate + target.kd * (target.h - c.h[:3]) - c.dA_qd[:3]
@@ -197,17 +195,25 @@ class AngularMomentumTask(Task):
 
 
 @dataclasses.dataclass(frozen=True)
-class FramePositionTask(Task):
-    """Position of a frame origin: J = Jv[rows], b = a_ff + Kp (p_ref − p) + Kd (v_ref − v) − J̇_v q̇."""
+class _FrameBound(Task):
+    """Base of the tasks on one frame: the default name is `<frame>_<suffix>`."""
 
     frame: dyn.Frame
     name: str = ""
-    rows: tuple[int, ...] = (0, 1, 2)
+    suffix: ClassVar[str] = ""
 
     def __post_init__(self):
         if not self.name:
-            object.__setattr__(self, "name", f"{self.frame.name}_position")
-        object.__setattr__(self, "rows", _check_rows(self.rows, 3, self.name))
+            object.__setattr__(self, "name", f"{self.frame.name}_{self.suffix}")
+        super().__post_init__()
+
+
+@dataclasses.dataclass(frozen=True)
+class FramePositionTask(_FrameBound):
+    """Position of a frame origin: J = Jv[rows], b = a_ff + Kp (p_ref − p) + Kd (v_ref − v) − J̇_v q̇."""
+
+    rows: tuple[int, ...] = (0, 1, 2)
+    suffix: ClassVar[str] = "position"
 
     def evaluate(self, robot, m, d, target: PointTarget) -> TaskTerms:
         fk = dyn.frame_kinematics(robot, m, d, self.frame)
@@ -222,17 +228,11 @@ class FramePositionTask(Task):
 
 
 @dataclasses.dataclass(frozen=True)
-class FrameOrientationTask(Task):
+class FrameOrientationTask(_FrameBound):
     """Orientation of a frame: J = Jω[rows], b = α_ff + Kp log(R_ref Rᵀ) + Kd (ω_ref − ω) − J̇_ω q̇."""
 
-    frame: dyn.Frame
-    name: str = ""
     rows: tuple[int, ...] = (0, 1, 2)
-
-    def __post_init__(self):
-        if not self.name:
-            object.__setattr__(self, "name", f"{self.frame.name}_orientation")
-        object.__setattr__(self, "rows", _check_rows(self.rows, 3, self.name))
+    suffix: ClassVar[str] = "orientation"
 
     def evaluate(self, robot, m, d, target: OrientationTarget) -> TaskTerms:
         fk = dyn.frame_kinematics(robot, m, d, self.frame)
@@ -248,21 +248,16 @@ class FrameOrientationTask(Task):
 
 
 @dataclasses.dataclass(frozen=True)
-class FrameTask(Task):
+class FrameTask(_FrameBound):
     """Full 6-D frame acceleration, rows [angular; linear] (feet and hands, contact or swing).
 
     e = [log(R_ref Rᵀ); p_ref − p], ė = vel_ref − [ω; v], b = acc_ff + Kp e + Kd ė − J̇ q̇.
     Contact: zero gains and feed-forward (`contact_target`) give b = −J̇ q̇, zero frame acceleration.
     """
 
-    frame: dyn.Frame
-    name: str = ""
     rows: tuple[int, ...] = (0, 1, 2, 3, 4, 5)
-
-    def __post_init__(self):
-        if not self.name:
-            object.__setattr__(self, "name", f"{self.frame.name}_frame")
-        object.__setattr__(self, "rows", _check_rows(self.rows, 6, self.name))
+    suffix: ClassVar[str] = "frame"
+    coords: ClassVar[int] = 6
 
     def evaluate(self, robot, m, d, target: PoseTarget) -> TaskTerms:
         fk = dyn.frame_kinematics(robot, m, d, self.frame)
@@ -326,6 +321,39 @@ class PostureTask(Task):
         return JointTarget(
             q=d.qpos[np.asarray(self.qpos_ids)], qd=z, qdd=z, kp=_vec(kp, n, dt), kd=_vec(kd, n, dt)
         )
+
+
+# ------------------------------------------------------------------------------------------------
+# a standard stack
+
+
+def biped_cascade(robot: Robot, feet=("left_foot", "right_foot"), swing="right_foot", pelvis="pelvis"):
+    """`(tasks, levels)` of the 4-level biped cascade the benchmarks and tests measure:
+
+        0  both feet as 6-D frame tasks (contact: zero acceleration; names contact_left/contact_right)
+        1  COM + centroidal angular momentum
+        2  pelvis orientation + the `swing` foot (weight it 0 while that foot is in contact)
+        3  posture over every actuated joint
+
+    `tasks` maps name → task; `levels` is a tuple of task tuples, ready for `hierarchy.Stack`.
+    """
+    left, right = feet
+    tasks = dict(
+        contact_left=FrameTask(dyn.frame(robot, left), name="contact_left"),
+        contact_right=FrameTask(dyn.frame(robot, right), name="contact_right"),
+        com=ComTask(),
+        angular_momentum=AngularMomentumTask(),
+        pelvis=FrameOrientationTask(dyn.frame(robot, pelvis), name="pelvis"),
+        swing=FrameTask(dyn.frame(robot, swing), name="swing"),
+        posture=PostureTask.create(robot),
+    )
+    levels = (
+        (tasks["contact_left"], tasks["contact_right"]),
+        (tasks["com"], tasks["angular_momentum"]),
+        (tasks["pelvis"], tasks["swing"]),
+        (tasks["posture"],),
+    )
+    return tasks, levels
 
 
 # ------------------------------------------------------------------------------------------------
