@@ -27,5 +27,4 @@ if [ ! -x "$VENV/bin/python" ]; then
     "$VENV/bin/python" -m pip install -q --upgrade pip
 fi
 PYTHON="$VENV/bin/python"
-export JAX_COMPILATION_CACHE_DIR="${JAX_COMPILATION_CACHE_DIR:-$HOME/.cache/wbqp_jax/jax}"
 export MUJOCO_GL="${MUJOCO_GL:-egl}"

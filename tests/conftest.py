@@ -8,8 +8,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
-jax.config.update(
-    "jax_compilation_cache_dir",
-    os.environ.get("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/wbqp_jax/jax")),
-)
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+from wbqp_jax.compile_cache import enable_compilation_cache  # noqa: E402
+
+enable_compilation_cache(0.5)

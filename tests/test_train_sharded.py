@@ -17,8 +17,8 @@ SCRIPT = r"""
 import json, os, sys
 import jax
 jax.config.update("jax_enable_x64", True)
-jax.config.update("jax_compilation_cache_dir", os.environ["WBQP_CACHE"])
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+from wbqp_jax.compile_cache import enable_compilation_cache
+enable_compilation_cache(0.5)
 import numpy as np
 from jax.sharding import Mesh
 sys.path.insert(0, os.environ["WBQP_ROOT"])
@@ -55,7 +55,6 @@ def test_sharded_ppo_iteration_equals_unsharded_on_4_fake_devices():
         XLA_FLAGS="--xla_force_host_platform_device_count=4",
         JAX_PLATFORMS="cpu",
         WBQP_ROOT=str(root),
-        WBQP_CACHE=os.environ.get("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/wbqp_jax/jax")),
     )
     proc = subprocess.run([sys.executable, "-c", SCRIPT], env=env, cwd=root, capture_output=True, text=True,
                           timeout=2300)

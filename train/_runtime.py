@@ -3,8 +3,6 @@ take minutes on a CPU; the cache makes the second run start in seconds)."""
 
 from __future__ import annotations
 
-import os
-
 
 def configure_jax(*, float32: bool) -> None:
     import jax
@@ -13,6 +11,6 @@ def configure_jax(*, float32: bool) -> None:
     if float32:
         # H100's default float32 matmul is TF32, which breaks the interior point (ENVIRONMENT.md)
         jax.config.update("jax_default_matmul_precision", "highest")
-    cache = os.environ.get("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/wbqp_jax/jax"))
-    jax.config.update("jax_compilation_cache_dir", cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    from wbqp_jax.compile_cache import enable_compilation_cache
+
+    enable_compilation_cache(1.0)

@@ -70,9 +70,9 @@ def main(argv=None) -> int:
 
     if not a.float32:
         jax.config.update("jax_enable_x64", True)
-    cache = os.environ.get("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/wbqp_jax/jax"))
-    jax.config.update("jax_compilation_cache_dir", cache)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    from wbqp_jax.compile_cache import enable_compilation_cache
+
+    enable_compilation_cache(0.5)
 
     import numpy as np
     from tqdm import tqdm
