@@ -7,6 +7,7 @@ Against float64 references on WBC-shaped levels we assert a relative objective e
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from _qp_fixtures import clarabel_solve, objective, planted, wbc_batch
 from wbqp_jax import QP, Status
@@ -53,24 +54,57 @@ def test_eliminated_ipm_rank_deficient_A_is_a_status():
     assert int(solve_qp(qp).status) == Status.SOLVED  # the default handles it
 
 
-def test_float32_wbc_batches():
-    for form in ("full", "reduced"):
-        qp = wbc_batch(43, 16, form)
-        ref = jax.jit(jax.vmap(lambda p: solve_qp(p, InteriorPoint(tol=1e-9))))(qp)
-        f_ref = _objectives(qp, np.asarray(ref.x))
-        # eliminated IPM: every lane solves; ADMM and the default IPM in float32 may stop at MAX_ITER
-        # on the ill-conditioned full form (measured in benchmarks/RESULTS.md) but never lie about it
-        for solver, must_solve in ((ELIM, 1.0), (ADMM(), 0.0), (InteriorPoint(), 0.0)):
-            sol = jax.jit(jax.vmap(lambda p: solve_qp(p, solver)))(_f32(qp))
-            assert sol.x.dtype == jnp.float32
-            status = np.asarray(sol.status)
-            assert np.all(np.isfinite(np.asarray(sol.x)))
-            assert np.isin(status, [Status.SOLVED, Status.MAX_ITER]).all(), (form, solver, status)
-            assert np.mean(status == Status.SOLVED) >= must_solve, (form, solver, status)
-            ok = status == Status.SOLVED
-            f = _objectives(qp, np.asarray(sol.x, np.float64))
-            rel = np.abs(f - f_ref) / np.maximum(1.0, np.abs(f_ref))
-            assert rel[ok].max() <= 1e-4, (form, solver, rel[ok].max())
+@pytest.fixture(scope="module", params=["full", "reduced"])
+def wbc64(request):
+    """64 WBC levels of one form and their float64 reference objectives (tight default IPM)."""
+    qp = wbc_batch(43, 64, request.param)
+    ref = jax.jit(jax.vmap(lambda p: solve_qp(p, InteriorPoint(tol=1e-9))))(qp)
+    assert np.all(np.asarray(ref.status) == Status.SOLVED)
+    return request.param, qp, _objectives(qp, np.asarray(ref.x))
+
+
+def _check_f32(form, qp, f_ref, solver, must_solve):
+    sol = jax.jit(jax.vmap(lambda p: solve_qp(p, solver)))(_f32(qp))
+    assert sol.x.dtype == jnp.float32
+    status = np.asarray(sol.status)
+    assert np.all(np.isfinite(np.asarray(sol.x)))
+    assert np.isin(status, [Status.SOLVED, Status.MAX_ITER]).all(), (form, solver, status)
+    assert np.mean(status == Status.SOLVED) >= must_solve, (form, solver, status)
+    ok = status == Status.SOLVED
+    # no lane is SOLVED with a non-finite value anywhere in its solution
+    for field in (sol.x, sol.y, sol.z, sol.z_box):
+        assert np.all(np.isfinite(np.asarray(field)[ok]))
+    f = _objectives(qp, np.asarray(sol.x, np.float64))
+    rel = np.abs(f - f_ref) / np.maximum(1.0, np.abs(f_ref))
+    assert rel[ok].max() <= 1e-4, (form, solver, rel[ok].max())
+    return sol
+
+
+def test_float32_default_ipm_solves_wbc_levels(wbc64):
+    """The default InteriorPoint in float32 (Schur form): >= 99 % of 64 lanes SOLVED, objective 1e-4."""
+    form, qp, f_ref = wbc64
+    sol = _check_f32(form, qp, f_ref, InteriorPoint(), 0.99)
+    it = np.asarray(sol.iterations)
+    # the iteration tail stays short: no lane needs more than 4x the median (+2)
+    assert it.max() <= 4 * np.median(it) + 2, (form, np.median(it), it.max())
+
+
+def test_float32_normal_form_is_what_fails(wbc64):
+    """The normal-form step (AᵀA/δ added to P) is the float32 failure the Schur form fixes; it must
+    still never lie about it (only SOLVED or MAX_ITER, finite, SOLVED lanes accurate)."""
+    form, qp, f_ref = wbc64
+    sub = jax.tree_util.tree_map(lambda a: a[:16], qp)
+    sol = _check_f32(form, sub, f_ref[:16], InteriorPoint(kkt="normal"), 0.0)
+    assert np.mean(np.asarray(sol.status) == Status.SOLVED) < 0.9  # documents the failure mode
+
+
+def test_float32_wbc_batches_other_solvers(wbc64):
+    form, qp, f_ref = wbc64
+    sub = jax.tree_util.tree_map(lambda a: a[:16], qp)
+    # eliminated IPM: every lane solves; ADMM in float32 may stop at MAX_ITER on the
+    # ill-conditioned full form (measured in benchmarks/RESULTS.md) but never lies about it
+    for solver, must_solve in ((ELIM, 1.0), (ADMM(), 0.0)):
+        _check_f32(form, sub, f_ref[:16], solver, must_solve)
 
 
 def test_float32_statuses_and_dtype_of_outputs():
@@ -86,3 +120,20 @@ def test_float32_statuses_and_dtype_of_outputs():
     assert sol.x.dtype == jnp.float32 and sol.z_box.dtype == jnp.float32
     np.testing.assert_allclose(sol.x, [-1.0, 1.0], atol=1e-4)
     np.testing.assert_allclose(sol.z_box, [-2.0, 2.0], atol=1e-3)
+
+
+def test_float32_degenerate_cases_default_ipm():
+    """Redundant equality rows, singular PSD P, an LP: SOLVED in float32, objective within 1e-4."""
+    rng = np.random.default_rng
+    cases = [
+        planted(rng(11), 12, 4, 5, redundant_eq=3)[0],
+        planted(rng(12), 10, 3, 6, rank_P=3, n_active_box=6)[0],
+        planted(rng(3), 60, 20, 30)[0],
+        QP(q=rng(13).standard_normal(5), A=np.ones((1, 5)), b=np.array([1.0]), lb=np.zeros(5), ub=np.ones(5)),
+    ]
+    for qp in cases:
+        sol = solve_qp(_f32(qp))
+        assert int(sol.status) == Status.SOLVED
+        _, f_ref, _ = clarabel_solve(qp)
+        f = objective(qp, np.asarray(sol.x, np.float64))
+        assert abs(f - f_ref) <= 1e-4 * max(1.0, abs(f_ref)), (f, f_ref)

@@ -20,7 +20,13 @@ Eliminating ds, dz, dy leaves one n × n positive definite system per step (W = 
     (P + ρI + Jᵀ W⁻¹ J + AᵀA/δ) dx = −r_d + Jᵀ W⁻¹ (−r_c + Z⁻¹ r_sz) − Aᵀ r_eq / δ
 
 factored once and used twice (Mehrotra predictor with σ = 0, then corrector). Jᵀ W⁻¹ J keeps the box
-rows diagonal. ρ, δ shrink by (1 − α) per step down to their floor.
+rows diagonal. ρ, δ shrink by (1 − α) per step down to their floor. In float32 the default is the
+Schur form instead (`InteriorPoint.kkt`): with K_p = P + ρI + Jᵀ W⁻¹ J and X = K_p⁻¹ Aᵀ ::
+
+    (A X + δI) dy = A K_p⁻¹ f₁ − f₂,     dx = K_p⁻¹ f₁ − X dy
+
+which never adds AᵀA/δ (≥ 1e3 ‖A‖² at the float32 floor of δ) to P's small eigenvalues. Refinement
+steps (float32) correct both block equations against the unboosted matrices.
 
 Batching: the loop is a `lax.while_loop` whose condition is per-lane "not done"; under `vmap` JAX runs
 the body while any lane is active and keeps done lanes' state unchanged (select by the per-lane
@@ -66,6 +72,7 @@ class _Params:
     refine: int = static_field()      # refinement steps of each Newton solve against the unboosted matrix
     floor: float = static_field()     # floor on slacks and duals
     eps_inf: float = static_field()
+    schur: bool = static_field()      # factor the equality block by its Schur complement
 
 
 def _params(cfg: InteriorPoint, dtype) -> _Params:
@@ -79,6 +86,7 @@ def _params(cfg: InteriorPoint, dtype) -> _Params:
         refine=cfg.refine if cfg.refine is not None else (0 if is64 else 2),
         floor=1e-30 if is64 else 1e-18,
         eps_inf=cfg.infeasibility_tol if is64 else max(cfg.infeasibility_tol, 1e-4),
+        schur=(cfg.kkt == "schur") if cfg.kkt is not None else not is64,
     )
 
 
@@ -187,8 +195,9 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     # group factors between d and d1: scaled dual = g_z · dual, scaled slack = g_s · slack
     g_z = jnp.concatenate([sc.c / sc.E_in, sc.c / sc.E_in, sc.c * sc.D, sc.c * sc.D])
     g_s = jnp.concatenate([sc.E_in, sc.E_in, 1.0 / sc.D, 1.0 / sc.D])
+    me_it = d.m_eq
     eye = jnp.eye(n, dtype=dtype)
-    ATA = mm(d.A.T, d.A)  # fixed across iterations; only 1/δ changes
+    ATA = None if prm.schur else mm(d.A.T, d.A)  # fixed across iterations; only 1/δ changes
 
     def to_groups0(v1):
         """Group vector of d1 → group vector of d0 (reorders the eliminated problem's box rows)."""
@@ -220,26 +229,57 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     def c_of(x):
         return mask * (kkt.J_apply(x, mm(d.C, x)) - h)
 
-    def K_apply(v, rho, delta, w):
-        return mm(d.P, v) + rho * v + kkt.JT_apply(d, w * kkt.J_apply(v, mm(d.C, v))) + mm(d.A.T, mm(d.A, v)) / delta
+    def Kp_apply(v, rho, w):
+        return mm(d.P, v) + rho * v + kkt.JT_apply(d, w * kkt.J_apply(v, mm(d.C, v)))
 
     def factor(rho, delta, w):
-        K = d.P + rho * eye + kkt.JT_D_J(d, w) + ATA / delta
+        """Factor of the step matrix [K_p, Aᵀ; A, −δI] with K_p = P + ρI + Jᵀ diag(w) J.
+
+        Normal form: Cholesky of K_p + AᵀA/δ (one n-square factor). Schur form: Cholesky of K_p,
+        X = K_p⁻¹Aᵀ and Cholesky of S = A X + δI. The normal form mixes AᵀA/δ into K_p, so in
+        float32 (δ ≥ 1e-3) its factor loses every direction of null(A) where P is small; the Schur
+        form never adds the two and resolves both blocks at their own scale.
+        """
+        Kp = d.P + rho * eye + kkt.JT_D_J(d, w)
+        if not prm.schur:
+            Kp = Kp + ATA / delta
         # Pivots of a Cholesky in precision eps fail below ~eps·K_ii; a diagonal boost of
         # boost·K_ii (≫ eps) keeps the factor defined, and `refine` steps against the unboosted
         # matrix recover the step. Like ρ and δ it changes only the step, never the fixed point.
         if prm.boost:
-            K = K + jnp.diag(prm.boost * jnp.diag(K))
-        return kkt.chol_factor(K)
+            Kp = Kp + jnp.diag(prm.boost * jnp.diag(Kp))
+        L = kkt.chol_factor(Kp)
+        if not prm.schur or me_it == 0:
+            return L, None, None
+        X = kkt.chol_solve(L, d.A.T)
+        S = mm(d.A, X)
+        S = 0.5 * (S + S.T) + delta * jnp.eye(me_it, dtype=dtype)
+        if prm.boost:
+            S = S + jnp.diag(prm.boost * jnp.diag(S))
+        return L, X, kkt.chol_factor(S)
 
-    def direction(L, st, r_d, r_eq, r_c, w, r_sz):
+    def kkt_solve(F, delta, f1, f2):
+        """(dx, dy) of K_p dx + Aᵀdy = f1, A dx − δ dy = f2 with the factor F."""
+        L, X, LS = F
+        if LS is None:
+            dx = kkt.chol_solve(L, f1 + mm(d.A.T, f2) / delta)
+            return dx, (mm(d.A, dx) - f2) / delta
+        u = kkt.chol_solve(L, f1)
+        dy = kkt.chol_solve(LS, mm(d.A, u) - f2)
+        return u - mm(X, dy), dy
+
+    def direction(F, st, r_d, r_eq, r_c, w, r_sz):
         z_safe = jnp.where(mask > 0, st.z, 1.0)
         g = w * (-r_c + r_sz / z_safe)
-        rhs = -r_d + kkt.JT_apply(d, g) - mm(d.A.T, r_eq) / st.delta
-        dx = kkt.chol_solve(L, rhs)
+        f1 = -r_d + kkt.JT_apply(d, g)
+        dx, dy = kkt_solve(F, st.delta, f1, -r_eq)
+        # Refinement against the unboosted two-block system (both block equations, so that
+        # the error of dy, which the normal form recovers as (A dx + r_eq)/δ, is corrected too).
         for _ in range(prm.refine):
-            dx = dx + kkt.chol_solve(L, rhs - K_apply(dx, st.rho, st.delta, w))
-        dy = (mm(d.A, dx) + r_eq) / st.delta
+            e1 = f1 - Kp_apply(dx, st.rho, w) - mm(d.A.T, dy)
+            e2 = -r_eq - mm(d.A, dx) + st.delta * dy
+            ex, ey = kkt_solve(F, st.delta, e1, e2)
+            dx, dy = dx + ex, dy + ey
         Jdx = kkt.J_apply(dx, mm(d.C, dx))
         dz = g - w * Jdx
         ds = mask * (Jdx + r_c + st.delta * dz)
@@ -251,9 +291,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     if warm is None:
         # argmin ½xᵀ(P + ρI)x + qᵀx + ‖Ax − b‖²/(2δ) + ½‖J x − h‖²: the equality-respecting point
         # nearest to every finite bound (midpoint of a two-sided box), as in PIQP's initialization.
-        L0 = factor(rho0, delta0, mask)
-        x0 = kkt.chol_solve(L0, -d.q + mm(d.A.T, d.b) / delta0 + kkt.JT_apply(d, mask * h))
-        y0 = (mm(d.A, x0) - d.b) / delta0
+        F0 = factor(rho0, delta0, mask)
+        x0, y0 = kkt_solve(F0, delta0, -d.q + kkt.JT_apply(d, mask * h), d.b)
         s0 = jnp.where(mask > 0, jnp.maximum(c_of(x0), 1.0), 1.0)
         z0 = mask * 1.0
     else:
@@ -299,18 +338,18 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         r_c = mask * (c_of(st.x) - st.s)
         z_safe = jnp.where(mask > 0, st.z, 1.0)
         w = mask / (st.s / z_safe + st.delta)
-        L = factor(st.rho, st.delta, w)
+        F = factor(st.rho, st.delta, w)
         mu = _mean_compl(st.s, st.z, mask)
 
         # Mehrotra predictor (affine scaling, σ = 0) ...
         sz = mask * st.s * st.z
-        dxa, dya, dsa, dza = direction(L, st, r_d, r_eq, r_c, w, -sz)
+        dxa, dya, dsa, dza = direction(F, st, r_d, r_eq, r_c, w, -sz)
         alpha_a = jnp.minimum(_max_step(st.s, dsa), _max_step(st.z, dza))
         mu_a = _mean_compl(st.s + alpha_a * dsa, st.z + alpha_a * dza, mask)
         sigma = jnp.clip((mu_a / jnp.maximum(mu, floor)) ** 3, 0.0, 1.0)
         # ... and corrector, reusing the factor.
         r_sz = mask * (sigma * mu - st.s * st.z - dsa * dza)
-        dx, dy, ds, dz = direction(L, st, r_d, r_eq, r_c, w, r_sz)
+        dx, dy, ds, dz = direction(F, st, r_d, r_eq, r_c, w, r_sz)
         alpha = jnp.minimum(1.0, 0.99 * jnp.minimum(_max_step(st.s, ds), _max_step(st.z, dz)))
 
         x = st.x + alpha * dx
@@ -343,5 +382,10 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     x, y, z = lift(st.x, st.y, st.z)
     x = jnp.where(ok_inputs, x, 0.0)
     sol = kkt.solution_from(d0, x, y, z, st.status, st.k)
+    # Never SOLVED with a non-finite value (e.g. an overflow in the final unscaling).
+    finite = jnp.all(jnp.isfinite(sol.x)) & jnp.all(jnp.isfinite(sol.y)) & jnp.all(jnp.isfinite(sol.z))
+    finite &= jnp.all(jnp.isfinite(sol.z_box))
+    sol = sol.replace(status=jnp.where(finite | (sol.status != Status.SOLVED), sol.status,
+                                       jnp.int32(Status.NUMERICAL_ERROR)).astype(jnp.int32))
     s = jnp.where(bnd0.mask > 0, to_groups0(st.s / g_s), 1.0)
     return sol, s, z

@@ -48,7 +48,14 @@ class InteriorPoint:
     keeps the step's linear system positive definite for redundant equalities, singular PSD `P` and
     problems without a strict interior.
 
-    Box bounds enter the step as diagonal terms; general rows `C` as `Cᵀ W⁻¹ C`; equalities as `AᵀA/δ`.
+    Box bounds enter the step as diagonal terms; general rows `C` as `Cᵀ W⁻¹ C`. The equality block
+    is factored in one of two forms (`kkt`): the normal form adds `AᵀA/δ` to that matrix (one
+    Cholesky, the float64 default); the Schur form factors K_p = P + ρI + Jᵀ W⁻¹ J alone and then
+    the m_eq-square S = A K_p⁻¹ Aᵀ + δI (the float32 default). In float32 δ cannot go below ~1e-3,
+    and K_p + AᵀA/δ then loses every direction of null(A) in which P is small (the WBC levels:
+    τ, F_s, λ carry only a 1e-4 regularization): the step stops reducing the dual residual and most
+    lanes end at `MAX_ITER`. The Schur form keeps the two scales apart; on 64 WBC levels of either
+    form every lane solves in float32 (tests/test_qp_float32.py).
 
     Attributes:
       tol, rtol: stopping tolerances (module docstring); `None` picks dtype defaults.
@@ -68,6 +75,13 @@ class InteriorPoint:
         instead of an n-square one and AᵀA/δ disappears from it; the bounds become general rows
         of Z. Faster when there are many equality rows; requires `A` to have full row rank (a
         rank-deficient `A` returns `NUMERICAL_ERROR` with this option: use the default then).
+      kkt: `"normal"` or `"schur"` (see above); None → "normal" in float64, "schur" in float32.
+        Both solve the same regularized Newton system, so the iterates agree up to rounding.
+
+    float32 guarantees (tests/test_qp_float32.py): every matrix product runs at HIGHEST precision
+    (TF32 on GPUs breaks the step), slacks and duals are floored at 1e-18, a lane that has converged
+    is frozen under `vmap` (the loop's per-lane predicate selects its old state), and a lane whose
+    returned x, y, z or z_box is not finite is never `SOLVED` (it becomes `NUMERICAL_ERROR`).
     """
 
     tol: float | None = None
@@ -81,10 +95,13 @@ class InteriorPoint:
     infeasibility_tol: float = 1e-6
     scaling: bool = True
     eliminate_equalities: bool = False
+    kkt: str | None = None
 
     def __post_init__(self):
         _check_positive(self, "max_iter", "rho_init", "delta_init", "infeasibility_tol")
         _check_optional_positive(self, "tol", "rtol", "rho_min", "delta_min", "refine")
+        if self.kkt not in (None, "normal", "schur"):
+            raise ValueError(f"InteriorPoint(kkt={self.kkt!r}) must be None, 'normal' or 'schur'.")
 
 
 @dataclasses.dataclass(frozen=True)
