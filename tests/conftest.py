@@ -1,4 +1,5 @@
-"""Test-suite configuration: float64 by default, a persistent compilation cache, CPU only."""
+"""Test-suite configuration: float64 by default, a persistent compilation cache, CPU only, compiled
+programs released after each module."""
 
 import os
 
@@ -12,3 +13,22 @@ jax.config.update("jax_enable_x64", True)
 from wbqp_jax.compile_cache import enable_compilation_cache  # noqa: E402
 
 enable_compilation_cache(0.5)
+
+
+import gc  # noqa: E402
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _release_executables():
+    """Free every compiled executable after each test module.
+
+    XLA:CPU maps each executable's code into its own memory regions, and a process may hold at most
+    `vm.max_map_count` (65530 by default) of them: one pytest process running the whole suite crossed
+    that and died with SIGABRT inside an XLA compile. Clearing JAX's caches between modules unmaps the
+    code; a later module that needs a program again loads it from the persistent cache.
+    """
+    yield
+    jax.clear_caches()
+    gc.collect()
