@@ -60,7 +60,14 @@ def wbc64(request):
     qp = wbc_batch(43, 64, request.param)
     ref = jax.jit(jax.vmap(lambda p: solve_qp(p, InteriorPoint(tol=1e-9))))(qp)
     assert np.all(np.asarray(ref.status) == Status.SOLVED)
-    return request.param, qp, _objectives(qp, np.asarray(ref.x))
+    return request.param, qp, _objectives(qp, np.asarray(ref.x)), np.asarray(ref.iterations)
+
+
+def test_float64_iteration_tail(wbc64):
+    """float64 default IPM at tol 1e-9 on 64 WBC levels: the slowest lane needs at most 1.5x the median
+    (+1); before the balanced start z0 = sqrt(mean(s0)/s0) and split step lengths: median 8, max 16 at 1e-8."""
+    form, _, _, it = wbc64
+    assert it.max() <= 1.5 * np.median(it) + 1, (form, np.median(it), it.max())
 
 
 def _check_f32(form, qp, f_ref, solver, must_solve):
@@ -82,24 +89,24 @@ def _check_f32(form, qp, f_ref, solver, must_solve):
 
 def test_float32_default_ipm_solves_wbc_levels(wbc64):
     """The default InteriorPoint in float32 (Schur form): >= 99 % of 64 lanes SOLVED, objective 1e-4."""
-    form, qp, f_ref = wbc64
+    form, qp, f_ref, _ = wbc64
     sol = _check_f32(form, qp, f_ref, InteriorPoint(), 0.99)
     it = np.asarray(sol.iterations)
-    # the iteration tail stays short: no lane needs more than 4x the median (+2)
-    assert it.max() <= 4 * np.median(it) + 2, (form, np.median(it), it.max())
+    # the iteration tail stays short: no lane needs more than 2.5x the median (+1)
+    assert it.max() <= 2.5 * np.median(it) + 1, (form, np.median(it), it.max())
 
 
 def test_float32_normal_form_is_what_fails(wbc64):
     """The normal-form step (AᵀA/δ added to P) is the float32 failure the Schur form fixes; it must
     still never lie about it (only SOLVED or MAX_ITER, finite, SOLVED lanes accurate)."""
-    form, qp, f_ref = wbc64
+    form, qp, f_ref, _ = wbc64
     sub = jax.tree_util.tree_map(lambda a: a[:16], qp)
     sol = _check_f32(form, sub, f_ref[:16], InteriorPoint(kkt="normal"), 0.0)
     assert np.mean(np.asarray(sol.status) == Status.SOLVED) < 0.9  # documents the failure mode
 
 
 def test_float32_wbc_batches_other_solvers(wbc64):
-    form, qp, f_ref = wbc64
+    form, qp, f_ref, _ = wbc64
     sub = jax.tree_util.tree_map(lambda a: a[:16], qp)
     # eliminated IPM: every lane solves; ADMM in float32 may stop at MAX_ITER on the
     # ill-conditioned full form (measured in benchmarks/RESULTS.md) but never lies about it

@@ -20,8 +20,9 @@ Eliminating ds, dz, dy leaves one n × n positive definite system per step (W = 
     (P + ρI + Jᵀ W⁻¹ J + AᵀA/δ) dx = −r_d + Jᵀ W⁻¹ (−r_c + Z⁻¹ r_sz) − Aᵀ r_eq / δ
 
 factored once and used twice (Mehrotra predictor with σ = 0, then corrector). Jᵀ W⁻¹ J keeps the box
-rows diagonal. ρ, δ shrink by (1 − α) per step down to their floor. In float32 the default is the
-Schur form instead (`InteriorPoint.kkt`): with K_p = P + ρI + Jᵀ W⁻¹ J and X = K_p⁻¹ Aᵀ ::
+rows diagonal. The primal part (x, s) and the dual part (y, z) take separate step lengths α_p, α_d
+(each 0.99 of the way to the boundary); ρ, δ shrink by (1 − min(α_p, α_d)) per step down to their
+floor. In float32 the default is the Schur form instead (`InteriorPoint.kkt`): with K_p = P + ρI + Jᵀ W⁻¹ J and X = K_p⁻¹ Aᵀ ::
 
     (A X + δI) dy = A K_p⁻¹ f₁ − f₂,     dx = K_p⁻¹ f₁ − X dy
 
@@ -294,7 +295,10 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         F0 = factor(rho0, delta0, mask)
         x0, y0 = kkt_solve(F0, delta0, -d.q + kkt.JT_apply(d, mask * h), d.b)
         s0 = jnp.where(mask > 0, jnp.maximum(c_of(x0), 1.0), 1.0)
-        z0 = mask * 1.0
+        # z0 = sqrt(mean(s0) / s0): halfway (geometrically) between z = 1 and a perfectly centred
+        # s0∘z0 = mean(s0). The WBC levels mix slacks of ~300 (torque bounds) with ~1 (λ ≥ 0);
+        # z0 = 1 made the first steps short (α ≈ 0.5) and set the iteration tail.
+        z0 = mask * jnp.sqrt(_mean_compl(s0, mask, mask) / s0)
     else:
         # Interior push of a previous solution: slacks and duals at least `margin` from 0.
         xw = jnp.where(jnp.isfinite(warm.x), warm.x, 0.0).astype(dtype)
@@ -344,18 +348,25 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         # Mehrotra predictor (affine scaling, σ = 0) ...
         sz = mask * st.s * st.z
         dxa, dya, dsa, dza = direction(F, st, r_d, r_eq, r_c, w, -sz)
-        alpha_a = jnp.minimum(_max_step(st.s, dsa), _max_step(st.z, dza))
-        mu_a = _mean_compl(st.s + alpha_a * dsa, st.z + alpha_a * dza, mask)
+        # separate primal (x, s) and dual (y, z) step lengths, as PIQP and LP interior points do:
+        # a short step forced by one side no longer stalls the other
+        ap_a, ad_a = _max_step(st.s, dsa), _max_step(st.z, dza)
+        mu_a = _mean_compl(st.s + ap_a * dsa, st.z + ad_a * dza, mask)
         sigma = jnp.clip((mu_a / jnp.maximum(mu, floor)) ** 3, 0.0, 1.0)
         # ... and corrector, reusing the factor.
         r_sz = mask * (sigma * mu - st.s * st.z - dsa * dza)
         dx, dy, ds, dz = direction(F, st, r_d, r_eq, r_c, w, r_sz)
-        alpha = jnp.minimum(1.0, 0.99 * jnp.minimum(_max_step(st.s, ds), _max_step(st.z, dz)))
+        # fraction to the boundary τ = max(0.99, 1 − μ) (LIPSOL): the fixed 0.99 caps every
+        # residual's reduction at 100× per step, which dominated warm starts and the last steps
+        tau = jnp.maximum(0.99, 1.0 - mu)
+        a_p = jnp.minimum(1.0, tau * _max_step(st.s, ds))
+        a_d = jnp.minimum(1.0, tau * _max_step(st.z, dz))
+        alpha = jnp.minimum(a_p, a_d)   # the proximal weights shrink with the shorter step
 
-        x = st.x + alpha * dx
-        y = st.y + alpha * dy
-        s = jnp.where(mask > 0, jnp.maximum(st.s + alpha * ds, floor), 1.0)
-        z = mask * jnp.maximum(st.z + alpha * dz, floor)
+        x = st.x + a_p * dx
+        y = st.y + a_d * dy
+        s = jnp.where(mask > 0, jnp.maximum(st.s + a_p * ds, floor), 1.0)
+        z = mask * jnp.maximum(st.z + a_d * dz, floor)
         rho = jnp.maximum(prm.rho_min, (1.0 - alpha) * st.rho)
         delta = jnp.maximum(prm.delta_min, (1.0 - alpha) * st.delta)
 
