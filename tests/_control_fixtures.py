@@ -22,7 +22,8 @@ def behaviour(name: str, controller: str = "qp", duration: float | None = None):
 
 
 @functools.lru_cache(maxsize=None)
-def pushed(controller: str, magnitude: float, duration: float = 2.0):
-    """Standing robot pushed with `magnitude` N·s to the left and to the right (2 lanes)."""
-    pushes, _ = push_grid([magnitude], [90.0, 270.0])
+def pushed(controller: str, magnitude: float, directions: tuple[float, float] = (90.0, 270.0), duration: float = 2.0):
+    """Standing robot pushed with `magnitude` N·s in two `directions` (degrees; default left and right),
+    one lane each, so the run reuses the batch-2 program of the other tests."""
+    pushes, _ = push_grid([magnitude], list(directions))
     return run_behaviour("push", humanoid(), controller=controller, batch=BATCH, pushes=pushes, duration=duration)

@@ -59,16 +59,18 @@ def test_qp_squat_tracks_height():
     assert np.sqrt(np.mean((z - z_ref) ** 2)) < 5e-3
 
 
-def test_qp_survives_lateral_push():
-    """10 N·s sideways at the pelvis (0.18 m/s for 54.6 kg), both directions: no fall, no violation.
-    (The push sweep in benchmarks/RESULTS.md records where it stops: 20 N·s is not survived in every
-    direction.)"""
-    r = pushed("qp", 10.0)
+@pytest.mark.parametrize("directions", [(0.0, 180.0), (90.0, 270.0)], ids=["forward-backward", "left-right"])
+def test_qp_survives_20Ns_push_in_every_direction(directions):
+    """20 N·s at the pelvis over 0.1 s (0.37 m/s for 54.6 kg): forward, backward, left and right, no fall,
+    no torque-limit or friction violation. The capture-point balance (`Balance`) keeps the COM level
+    feasible; backwards the ankles alone cannot capture it (heel 9.5 cm behind the COM) and the hip
+    strategy makes up the rest."""
+    r = pushed("qp", 20.0, directions)
     _sane(r)
     assert r.outcome.survived.all(), f"fell: lanes {np.nonzero(~r.outcome.survived)[0]} at {r.outcome.fall_time}"
     # the push really moved the robot, and it came back near the reference
     err = np.linalg.norm(r.log.com - r.reference.com[None], axis=-1)
-    assert err.max() > 0.004 and err[:, -1].max() < 0.02
+    assert err.max() > 0.02 and err[:, -1].max() < 0.03
 
 
 def test_joint_pd_baseline_stands_and_takes_a_push():
@@ -113,3 +115,43 @@ def test_qp_weight_shift_single_leg():
     mid = np.nonzero(lifted)[0][len(np.nonzero(lifted)[0]) // 2]
     assert r.log.n_contacts[0, mid] == 1
     assert np.allclose(r.log.com[0, -1], r.reference.com[-1], atol=0.02)
+
+
+def test_balance_com_target_clamps_cop_and_adds_hip_strategy():
+    """The capture-point law of `Balance` (controller.balance_com_target) against its formula, with no
+    closed loop: at rest on target it asks for nothing; a fast forward COM velocity clamps the CoP at
+    the toes' edge and adds the hip term; with no loaded support the target is unchanged."""
+    import jax
+    import jax.numpy as jnp
+
+    from wbqp_jax import dynamics as dyn
+    from wbqp_jax.control.behaviours import default_controller
+    from wbqp_jax.control.controller import balance_com_target, support_box
+    from wbqp_jax.control.sim import initial_data
+
+    robot = humanoid()
+    ctrl = default_controller(robot)
+    bal, w = ctrl.balance, ctrl.omega
+    assert np.isclose(w, np.sqrt(9.81 / 0.967), atol=0.01)  # standing COM 0.967 m above the soles
+    d0 = initial_data(robot)
+
+    @jax.jit
+    def run(qvel, active):
+        d = dyn.forward_terms(robot.m, d0.replace(qvel=qvel))
+        c = dyn.centroidal(robot, robot.m, d)
+        tgt = ctrl.hold_targets(d0).com
+        return balance_com_target(ctrl, d, active, tgt), support_box(ctrl, d, active), c.com, c.J_com @ qvel, tgt
+
+    both = jnp.ones(2)
+    out, (lo, hi), com, vel, tgt = run(jnp.zeros(robot.nv), both)
+    # the soles' box: heel 7.5 cm behind and toes 14.5 cm ahead of the ankles, feet at y = ±0.1 ± 0.045
+    assert np.allclose(lo, [-0.075, -0.145], atol=1e-6) and np.allclose(hi, [0.145, 0.145], atol=1e-6)
+    assert np.allclose(out.acc[:2], 0.0, atol=1e-6) and np.allclose(out.kp[:2], 0.0) and out.kp[2] == tgt.kp[2]
+    qvel = jnp.zeros(robot.nv).at[0].set(1.0)  # the whole robot moving forward at 1 m/s
+    out, (lo, hi), com, vel, tgt = run(qvel, both)
+    xi = float(com[0] + vel[0] / w)
+    edge = float(hi[0]) - bal.cop_margin
+    expect = w**2 * (float(com[0]) - edge) + bal.hip * w**2 * ((edge - bal.hip_margin) - xi)
+    assert xi > edge and np.isclose(float(out.acc[0]), expect, rtol=1e-9)
+    off, _, _, _, tgt = run(qvel, jnp.zeros(2))
+    assert np.allclose(off.acc, tgt.acc) and np.allclose(off.kp, tgt.kp) and np.allclose(off.kd, tgt.kd)

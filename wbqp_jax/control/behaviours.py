@@ -30,7 +30,7 @@ import numpy as np
 
 from wbqp_jax.control import references as refs
 from wbqp_jax.control.baseline import JointPD
-from wbqp_jax.control.controller import WholeBodyController, reference_policy
+from wbqp_jax.control.controller import Balance, WholeBodyController, reference_policy
 from wbqp_jax.control.metrics import Outcome, outcome
 from wbqp_jax.control.sim import Push, TickLog, initial_data, simulate
 from wbqp_jax.robots import Robot
@@ -160,8 +160,9 @@ def run_chunked(robot: Robot, controller: str, ref: refs.Reference, pushes: Push
 
 @functools.lru_cache(maxsize=8)
 def default_controller(robot: Robot) -> WholeBodyController:
-    """The default `WholeBodyController` of `robot`, built once per process."""
-    return WholeBodyController.create(robot)
+    """The default `WholeBodyController` of `robot` with capture-point balance (`Balance()`), built once
+    per process."""
+    return WholeBodyController.create(robot, balance=Balance())
 
 
 @functools.lru_cache(maxsize=8)

@@ -21,6 +21,15 @@ The default priority stack (highest first):
     2  pelvis, torso    orientation of the pelvis and of the torso (3 rows each)
     3  posture          every actuated joint to the standing pose (the last level also regularizes)
 
+Balance (optional, `create(..., balance=Balance())`; on in `behaviours.default_controller`): the
+horizontal COM rows follow a capture-point (DCM) law with the centre of pressure clamped into the
+loaded soles and a hip strategy where the DCM leaves them (`Balance`). Without it the COM rows are a
+plain PD on the reference, which after a push asks for more than the ankles can give, so the COM level
+spends the pelvis orientation on angular momentum and the robot falls earlier.
+
+Control rate: `behaviours.CONTROL_EVERY` = 5 physics steps of 2 ms (100 Hz, torque held in between).
+The gains are chosen for it (`Gains`); benchmarks/RESULTS.md (Closed loop) has the rate study.
+
 Contacts: `Targets.contact` (N_S,) marks supports in contact (λ free, foot held at zero
 acceleration); others have λ ≤ 0 and follow their swing target. After a flight phase, supports
 with `sense_contact` switch themselves on when the sole reaches the ground (`contact_height`) or
@@ -58,6 +67,7 @@ from wbqp_jax.tasks import (
 )
 
 FOOT_NAMES = ("foot_0", "foot_1", "foot_2", "foot_3")
+GRAVITY = 9.81
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,6 +86,35 @@ class Gains:
     foot_kd: float = 40.0
     posture_kp: float = 64.0
     posture_kd: float = 16.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Balance:
+    """Capture-point (DCM) balance: replaces the horizontal rows of the COM PD while a support is loaded.
+
+    With ω = √(g / z_c) (z_c the standing COM height above the soles), the DCM ξ = c + ċ/ω obeys
+    ξ̇ = ω (ξ − p) for the centre of pressure p. The controller asks for the CoP that makes the DCM
+    error decay at rate `k_xi`, clamped into the loaded soles' bounding box shrunk by `cop_margin`,
+
+        p_d = ξ − ξ̇_ref/ω + (k_xi/ω)(ξ − ξ_ref),   p_c = clamp(p_d, box),
+        c̈_xy = ω² (c − p_c) + hip · ω² (clamp(ξ, box_h) − ξ),
+
+    with ξ_ref = c_ref + ċ_ref/ω and ξ̇_ref = ċ_ref + c̈_ref/ω from the COM target. Unsaturated this is a
+    COM PD with Kp = ω k_xi, Kd = ω + k_xi around the reference, exact on LIPM references (walking:
+    p_d is the planned ZMP). Saturated (after a push) the request is what the ankles can deliver
+    (ankle strategy), so the COM level stays feasible and does not spend the pelvis and torso
+    orientation on angular momentum. Where the DCM itself leaves `box_h` (the box shrunk by a
+    further `hip_margin`: the ankles can no longer capture it with a safety margin), `hip` ∈ [0, 1]
+    asks for that fraction of the acceleration that would bring it back, which the QP can only
+    produce by changing the centroidal angular momentum (hip strategy, at the cost of the
+    lower-priority orientation tasks). The vertical COM row keeps
+    its PD. In flight (no support loaded) the COM target is used unchanged.
+    """
+
+    k_xi: float = 5.0
+    cop_margin: float = 0.01
+    hip: float = 1.0
+    hip_margin: float = 0.06
 
 
 @pytree_dataclass
@@ -140,12 +179,16 @@ class WholeBodyController:
     feet_stand_z: np.ndarray  # (N_S,) foot-origin heights when standing (contact sensing)
     contact_height: float = 0.02
     contact_force: float = 20.0
+    balance: Balance | None = None
+    omega: float = 1.0  # √(g / z_c) of the standing pose (Balance)
 
     @staticmethod
     def create(robot: Robot, *, gains: Gains | None = None, solver=None, torso_body: str = "torso",
                pelvis_body: str | None = None, q_stand: np.ndarray | None = None, pin_tol: float = 1e-5,
-               levels: tuple[tuple[str, ...], ...] | None = None) -> "WholeBodyController":
-        """The default stack (module docstring) on `robot`. `levels` may regroup the task names."""
+               levels: tuple[tuple[str, ...], ...] | None = None,
+               balance: Balance | None = None) -> "WholeBodyController":
+        """The default stack (module docstring) on `robot`. `levels` may regroup the task names;
+        `balance` switches on capture-point feedback of the horizontal COM rows (`Balance`)."""
         mm = robot.mj_model
         if robot.N_S > len(FOOT_NAMES):
             raise ValueError(f"at most {len(FOOT_NAMES)} supports are supported, robot has {robot.N_S}")
@@ -165,9 +208,16 @@ class WholeBodyController:
         from wbqp_jax.control.references import standing_geometry
 
         geo = standing_geometry(robot, q_stand)
+        z_c = float(geo.com[2] - geo.ground)
+        if not z_c > 0:
+            raise ValueError(f"standing COM must be above the soles, got height {z_c}")
+        if balance is not None and not (balance.k_xi >= 0 and balance.cop_margin >= 0 and balance.hip_margin >= 0
+                                       and balance.hip >= 0):
+            raise ValueError(f"Balance needs k_xi, cop_margin, hip_margin and hip >= 0, got {balance}")
         return WholeBodyController(robot=robot, feet=feet, com=com, pelvis=pelvis, torso=torso, posture=posture,
                                    stack=stack, gains=gains or Gains(), q_stand=q_stand,
-                                   feet_stand_z=geo.feet[:, 2].copy())
+                                   feet_stand_z=geo.feet[:, 2].copy(), balance=balance,
+                                   omega=float(np.sqrt(GRAVITY / z_c)))
 
     @property
     def task_names(self) -> tuple[str, ...]:
@@ -248,6 +298,50 @@ def _sensed_contact(ctrl: WholeBodyController, d: mjx.Data, targets: Targets) ->
     return jnp.maximum(targets.contact, sensed)
 
 
+def support_box(ctrl: WholeBodyController, d: mjx.Data, active: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """(lo, hi) (2,) world xy bounding box of the sole lattice points of the loaded supports."""
+    robot = ctrl.robot
+    lo, hi = [], []
+    for i, b in enumerate(robot.support_body_ids):
+        P = jnp.asarray(robot.lattice[i], d.xpos.dtype)  # (N_P, 3) body frame
+        pts = d.xpos[b][None, :2] + (P @ d.xmat[b].T)[:, :2]
+        on = active[i] > 0.5
+        lo.append(jnp.where(on, pts.min(0), jnp.inf))
+        hi.append(jnp.where(on, pts.max(0), -jnp.inf))
+    return jnp.min(jnp.stack(lo), 0), jnp.max(jnp.stack(hi), 0)
+
+
+def balance_com_target(ctrl: WholeBodyController, d: mjx.Data, active: jax.Array, target: PointTarget,
+                       ) -> PointTarget:
+    """The COM target with its horizontal rows replaced by the capture-point law of `Balance`.
+
+    `d` must be forward-evaluated (`dyn.forward_terms`). Without any loaded support `target` is
+    returned unchanged (its values, same structure).
+    """
+    bal, w = ctrl.balance, ctrl.omega
+    c = dyn.centroidal(ctrl.robot, ctrl.robot.m, d)
+    com, vel = c.com[:2], (c.J_com @ d.qvel)[:2]
+    xi = com + vel / w
+    xi_ref = target.pos[:2] + target.vel[:2] / w
+    dxi_ref = target.vel[:2] + target.acc[:2] / w
+    p_d = xi - dxi_ref / w + (bal.k_xi / w) * (xi - xi_ref)
+    lo, hi = support_box(ctrl, d, active)
+    lo, hi = lo + bal.cop_margin, hi - bal.cop_margin
+    mid = 0.5 * (lo + hi)
+    # a box thinner than twice the margin collapses to its centre line
+    lo, hi = jnp.minimum(lo, mid), jnp.maximum(hi, mid)
+    p_c = jnp.clip(p_d, lo, hi)
+    # hip strategy: only the part of the DCM beyond the box shrunk by a further hip_margin, i.e. what
+    # the ankles cannot capture (not the fast-convergence part of p_d), is asked of angular momentum
+    lo_h, hi_h = jnp.minimum(lo + bal.hip_margin, mid), jnp.maximum(hi - bal.hip_margin, mid)
+    acc_xy = w**2 * (com - p_c) + bal.hip * w**2 * (jnp.clip(xi, lo_h, hi_h) - xi)
+    on = jnp.any(active > 0.5)
+    acc = target.acc.at[:2].set(jnp.where(on, acc_xy, target.acc[:2]))
+    mask = jnp.asarray([0.0, 0.0, 1.0], target.kp.dtype)
+    keep = jnp.where(on, mask, 1.0)
+    return target.replace(acc=acc, kp=target.kp * keep, kd=target.kd * keep)
+
+
 def controller_step(ctrl: WholeBodyController, state: ControllerState, d: mjx.Data, targets: Targets,
                     ) -> tuple[ControllerState, jax.Array, StepInfo]:
     """One control tick: `(state, d, targets) -> (state, tau, info)` (see the module docstring).
@@ -268,7 +362,8 @@ def controller_step(ctrl: WholeBodyController, state: ControllerState, d: mjx.Da
         tgt = tgt.replace(acc=tgt.acc * (1 - on), kp=tgt.kp * (1 - on), kd=tgt.kd * (1 - on))
         tasks[foot.name] = foot.evaluate(robot, m, d, tgt)
         weights[foot.name] = targets.foot_weight[i]
-    tasks["com"] = ctrl.com.evaluate(robot, m, d, targets.com)
+    com_target = targets.com if ctrl.balance is None else balance_com_target(ctrl, d, active, targets.com)
+    tasks["com"] = ctrl.com.evaluate(robot, m, d, com_target)
     tasks["pelvis"] = ctrl.pelvis.evaluate(robot, m, d, targets.pelvis)
     tasks["torso"] = ctrl.torso.evaluate(robot, m, d, targets.torso)
     tasks["posture"] = ctrl.posture.evaluate(robot, m, d, targets.posture)
