@@ -38,7 +38,8 @@ def parse():
     ap.add_argument("--dtype", choices=["float32", "float64", "both"], default="both")
     ap.add_argument("--forms", nargs="+", choices=["full", "reduced"], default=["full", "reduced"])
     ap.add_argument("--solvers", nargs="+", default=["ipm", "ipm_elim", "admm"],
-                    help="ours: ipm (InteriorPoint), ipm_elim (InteriorPoint(eliminate_equalities=True)), admm")
+                    help="ours: ipm (InteriorPoint), ipm_normal / ipm_schur (InteriorPoint(kkt=...)), "
+                         "ipm_elim (InteriorPoint(eliminate_equalities=True)), admm")
     ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp", "osqp", "clarabel", "qpax"])
     ap.add_argument("--tol", type=float, default=1e-6)
     ap.add_argument("--repeats", type=int, default=10)
@@ -79,6 +80,10 @@ def main():
         rtol = 0.0 if dtype == "float64" else None
         if name == "ipm":
             return InteriorPoint(tol=tol, rtol=rtol)
+        if name == "ipm_normal":  # the float64 step form, forced (float32 comparison)
+            return InteriorPoint(tol=tol, rtol=rtol, kkt="normal")
+        if name == "ipm_schur":   # the float32 step form, forced (float64 comparison)
+            return InteriorPoint(tol=tol, rtol=rtol, kkt="schur")
         if name == "ipm_elim":
             return InteriorPoint(tol=tol, rtol=rtol, eliminate_equalities=True)
         if name == "admm":
@@ -110,7 +115,8 @@ def main():
                     obj_err = max((abs(_obj(qp_np, i, x[i]) - ref_obj[i]) / max(1.0, abs(ref_obj[i])) for i in range(k)),
                                   default=float("nan"))
                     row.update(form=form, dtype=dtype, solver=name, batch=B, per_qp_us=row["steady_s"] / B * 1e6,
-                               iters_median=float(np.median(iters)), iters_max=int(iters.max()),
+                               iters_median=float(np.median(iters)), iters_p99=float(np.percentile(iters, 99)),
+                               iters_max=int(iters.max()),
                                fail_rate=float(np.mean(status != Status.SOLVED)), rel_obj_err_vs_clarabel=obj_err)
                     rows.append(row)
                     print(json.dumps(row), flush=True)
@@ -306,12 +312,12 @@ def _qpax(qp_np, B, dt, tol, repeats):
 def _markdown(meta, rows):
     out = [f"device: {meta['device']} ({meta['device_kind']}), {meta['cpu_count']} CPU cores, jax {meta['jax']}, "
            f"python {meta['python']}, tol {meta['tol']}, steady = median of {meta['repeats']}\n",
-           "| form | dtype | solver | batch | compile s | steady ms | µs/QP | iters med/max | fail | obj err |",
+           "| form | dtype | solver | batch | compile s | steady ms | µs/QP | iters med/p99/max | fail | obj err |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         out.append(
             f"| {r['form']} | {r['dtype']} | {r['solver']} | {r['batch']} | {r['compile_s']:.2f} | "
-            f"{r['steady_s'] * 1e3:.3f} | {r['per_qp_us']:.1f} | {r['iters_median']:.0f}/{r['iters_max']} | "
+            f"{r['steady_s'] * 1e3:.3f} | {r['per_qp_us']:.1f} | {r['iters_median']:.0f}/{r.get('iters_p99', float('nan')):.0f}/{r['iters_max']} | "
             f"{r['fail_rate']:.3f} | {r.get('rel_obj_err_vs_clarabel', float('nan')):.1e} |")
     return "\n".join(out) + "\n"
 

@@ -20,9 +20,8 @@ Eliminating ds, dz, dy leaves one n × n positive definite system per step (W = 
     (P + ρI + Jᵀ W⁻¹ J + AᵀA/δ) dx = −r_d + Jᵀ W⁻¹ (−r_c + Z⁻¹ r_sz) − Aᵀ r_eq / δ
 
 factored once and used twice (Mehrotra predictor with σ = 0, then corrector). Jᵀ W⁻¹ J keeps the box
-rows diagonal. The primal part (x, s) and the dual part (y, z) take separate step lengths α_p, α_d
-(each 0.99 of the way to the boundary); ρ, δ shrink by (1 − min(α_p, α_d)) per step down to their
-floor. In float32 the default is the Schur form instead (`InteriorPoint.kkt`): with K_p = P + ρI + Jᵀ W⁻¹ J and X = K_p⁻¹ Aᵀ ::
+rows diagonal. The step goes τ = max(0.99, 1 − μ) of the way to the boundary; ρ, δ shrink by
+(1 − α) per step down to their floor. In float32 the default is the Schur form instead (`InteriorPoint.kkt`): with K_p = P + ρI + Jᵀ W⁻¹ J and X = K_p⁻¹ Aᵀ ::
 
     (A X + δI) dy = A K_p⁻¹ f₁ − f₂,     dx = K_p⁻¹ f₁ − X dy
 
@@ -317,7 +316,9 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
             zg1, x1, y1 = zg0, xw, yw
         x0, y0 = x1 / sc.D, y1 * sc.c / sc.E_eq
         zg = g_z * zg1
-        margin = jnp.asarray(1e-3 if np.dtype(dtype) == np.float64 else 1e-2, dtype)
+        # 1e-4 in float64: with the balanced cold start, a 1e-3 push left a warm start (1e-4
+        # relative change of q, b) no faster than a cold one (tests/test_qp_transforms.py)
+        margin = jnp.asarray(1e-4 if np.dtype(dtype) == np.float64 else 1e-2, dtype)
         push = jnp.where(raw_ok, floor, margin)
         s0 = jnp.where(mask > 0, jnp.maximum(c_of(x0), push), 1.0)
         z0 = mask * jnp.maximum(zg, jnp.where(raw_ok, 0.0, margin))
@@ -348,10 +349,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         # Mehrotra predictor (affine scaling, σ = 0) ...
         sz = mask * st.s * st.z
         dxa, dya, dsa, dza = direction(F, st, r_d, r_eq, r_c, w, -sz)
-        # separate primal (x, s) and dual (y, z) step lengths, as PIQP and LP interior points do:
-        # a short step forced by one side no longer stalls the other
-        ap_a, ad_a = _max_step(st.s, dsa), _max_step(st.z, dza)
-        mu_a = _mean_compl(st.s + ap_a * dsa, st.z + ad_a * dza, mask)
+        alpha_a = jnp.minimum(_max_step(st.s, dsa), _max_step(st.z, dza))
+        mu_a = _mean_compl(st.s + alpha_a * dsa, st.z + alpha_a * dza, mask)
         sigma = jnp.clip((mu_a / jnp.maximum(mu, floor)) ** 3, 0.0, 1.0)
         # ... and corrector, reusing the factor.
         r_sz = mask * (sigma * mu - st.s * st.z - dsa * dza)
@@ -359,14 +358,14 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         # fraction to the boundary τ = max(0.99, 1 − μ) (LIPSOL): the fixed 0.99 caps every
         # residual's reduction at 100× per step, which dominated warm starts and the last steps
         tau = jnp.maximum(0.99, 1.0 - mu)
-        a_p = jnp.minimum(1.0, tau * _max_step(st.s, ds))
-        a_d = jnp.minimum(1.0, tau * _max_step(st.z, dz))
-        alpha = jnp.minimum(a_p, a_d)   # the proximal weights shrink with the shorter step
+        # One step length for all of (x, y, s, z): separate primal/dual lengths (PIQP, LP codes)
+        # cut the WBC tail a little more but stalled a degenerate flight-phase hierarchy level.
+        alpha = jnp.minimum(1.0, tau * jnp.minimum(_max_step(st.s, ds), _max_step(st.z, dz)))
 
-        x = st.x + a_p * dx
-        y = st.y + a_d * dy
-        s = jnp.where(mask > 0, jnp.maximum(st.s + a_p * ds, floor), 1.0)
-        z = mask * jnp.maximum(st.z + a_d * dz, floor)
+        x = st.x + alpha * dx
+        y = st.y + alpha * dy
+        s = jnp.where(mask > 0, jnp.maximum(st.s + alpha * ds, floor), 1.0)
+        z = mask * jnp.maximum(st.z + alpha * dz, floor)
         rho = jnp.maximum(prm.rho_min, (1.0 - alpha) * st.rho)
         delta = jnp.maximum(prm.delta_min, (1.0 - alpha) * st.delta)
 
