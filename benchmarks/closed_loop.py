@@ -1,10 +1,11 @@
 """Closed-loop benchmark: control-rate study and batched throughput of the QP controller in MJX.
 
-    python benchmarks/closed_loop.py rate  [--behaviour sway] [--rates 1 2 5 10] [--out rate.json]
+    python benchmarks/closed_loop.py rate  [--behaviour sway] [--rates 2 5 10] [--push 20] [--out rate.json]
     python benchmarks/closed_loop.py batch [--batch-sizes 1 8 64] [--seconds 0.5] [--float32] [--out batch.json]
 
 `rate`: one behaviour under different control periods (`control_every` physics steps of 2 ms with the
-torque held); reports COM tracking error, survival and wall time per simulated second.
+torque held); reports COM tracking error, survival and wall time per simulated second; with `--push J`
+also a standing push of J N·s in 4 directions (0/90/180/270°) per rate (survival, QP failures).
 `batch`: the push-recovery scenario with `B` robots in one `jit(vmap(simulate))` call; reports
 compile time separately from steady state (`block_until_ready`), control ticks per second and robot
 physics steps per second, for the QP controller and the joint-PD baseline (the peer) in the same run.
@@ -37,10 +38,11 @@ def _device() -> str:
 def rate_study(args) -> dict:
     import numpy as np
 
-    from wbqp_jax.control.behaviours import run_behaviour
+    from wbqp_jax.control.behaviours import push_grid, run_behaviour
     from wbqp_jax.robots import load_humanoid
 
     robot = load_humanoid()
+    dirs = (0.0, 90.0, 180.0, 270.0)
     rows = []
     for k in args.rates:
         t0 = time.time()
@@ -51,6 +53,14 @@ def rate_study(args) -> dict:
                "com_max_error_m": float(err.max()), "survived": bool(r.outcome.survived.all()),
                "qp_failure_rate": float(r.outcome.qp_failure_rate.mean()),
                "torque_violation": float(r.outcome.torque_violation.max()), "wall_s_incl_compile": wall}
+        if args.push > 0:
+            pushes, _ = push_grid([args.push], dirs)
+            p = run_behaviour("push", robot, controller="qp", batch=len(dirs), pushes=pushes, control_every=k,
+                              duration=2.0)
+            row.update({"push_Ns": args.push, "push_directions_deg": list(dirs),
+                        "push_survived": [bool(x) for x in p.outcome.survived],
+                        "push_qp_failure_rate": float(p.outcome.qp_failure_rate.mean()),
+                        "push_torque_violation": float(p.outcome.torque_violation.max())})
         rows.append(row)
         print(json.dumps(row))
     return {"study": "rate", "behaviour": args.behaviour, "seconds": args.seconds, "device": _device(), "rows": rows}
@@ -110,8 +120,9 @@ def main(argv=None):
     sub = p.add_subparsers(dest="study", required=True)
     r = sub.add_parser("rate")
     r.add_argument("--behaviour", default="sway")
-    r.add_argument("--rates", type=int, nargs="+", default=[1, 2, 5, 10])
+    r.add_argument("--rates", type=int, nargs="+", default=[2, 5, 10], help="physics steps (2 ms) per control tick")
     r.add_argument("--seconds", type=float, default=3.0)
+    r.add_argument("--push", type=float, default=0.0, help="also a standing push of this many N·s per rate")
     b = sub.add_parser("batch")
     b.add_argument("--batch-sizes", type=int, nargs="+", default=[1, 8, 64])
     b.add_argument("--seconds", type=float, default=0.5)
