@@ -65,7 +65,8 @@ def wbc64(request):
 
 def test_float64_iteration_tail(wbc64):
     """float64 default IPM at tol 1e-9 on 64 WBC levels: the slowest lane needs at most 1.5x the median
-    (+1); before the balanced start z0 = sqrt(mean(s0)/s0) and split step lengths: median 8, max 16 at 1e-8."""
+    (+1); before the balanced start z0 = sqrt(mean(s0)/s0) and the fraction to the boundary
+    max(0.99, 1 - mu) it was median 8, max 16 (tol 1e-8)."""
     form, _, _, it = wbc64
     assert it.max() <= 1.5 * np.median(it) + 1, (form, np.median(it), it.max())
 
