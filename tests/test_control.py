@@ -92,7 +92,8 @@ def test_qp_walks_forward():
 
 
 def test_qp_jump_leaves_the_ground():
-    """Take-off only: the landing does not succeed yet (benchmarks/RESULTS.md)."""
+    """Take-off only: the landing does not succeed yet (benchmarks/RESULTS.md: the pelvis pitches during
+    push-off and flight, 0.8 rad before touch-down, so the robot never lands upright)."""
     r = behaviour("jump")
     assert not r.outcome.nan.any()
     z = r.log.qpos[0, :, 2]

@@ -97,15 +97,16 @@ class Balance:
     error decay at rate `k_xi`, clamped into the loaded soles' bounding box shrunk by `cop_margin`,
 
         p_d = ξ − ξ̇_ref/ω + (k_xi/ω)(ξ − ξ_ref),   p_c = clamp(p_d, box),
-        c̈_xy = ω² (c − p_c) + hip · ω² (clamp(ξ, box_h) − ξ),
+        c̈_xy = ω² (c − p_c) + hip · ω² h,   h = clamp(p_0, box_h) − p_0,  p_0 = ξ − ξ̇_ref/ω,
 
     with ξ_ref = c_ref + ċ_ref/ω and ξ̇_ref = ċ_ref + c̈_ref/ω from the COM target. Unsaturated this is a
     COM PD with Kp = ω k_xi, Kd = ω + k_xi around the reference, exact on LIPM references (walking:
     p_d is the planned ZMP). Saturated (after a push) the request is what the ankles can deliver
     (ankle strategy), so the COM level stays feasible and does not spend the pelvis and torso
-    orientation on angular momentum. Where the DCM itself leaves `box_h` (the box shrunk by a
-    further `hip_margin`: the ankles can no longer capture it with a safety margin), `hip` ∈ [0, 1]
-    asks for that fraction of the acceleration that would bring it back, which the QP can only
+    orientation on angular momentum. Where the CoP that would merely hold the DCM error (p_0; the
+    DCM itself when standing) leaves `box_h` (the box shrunk by a further `hip_margin`: the ankles can
+    no longer capture it with a safety margin), `hip` ≥ 0 asks for that multiple of the acceleration
+    that would bring it back (h, limited to the DCM error ξ − ξ_ref and only where it reduces it), which the QP can only
     produce by changing the centroidal angular momentum (hip strategy, at the cost of the
     lower-priority orientation tasks). The vertical COM row keeps
     its PD. In flight (no support loaded) the COM target is used unchanged.
@@ -331,10 +332,17 @@ def balance_com_target(ctrl: WholeBodyController, d: mjx.Data, active: jax.Array
     # a box thinner than twice the margin collapses to its centre line
     lo, hi = jnp.minimum(lo, mid), jnp.maximum(hi, mid)
     p_c = jnp.clip(p_d, lo, hi)
-    # hip strategy: only the part of the DCM beyond the box shrunk by a further hip_margin, i.e. what
-    # the ankles cannot capture (not the fast-convergence part of p_d), is asked of angular momentum
+    # hip strategy: only the part of the CoP that would merely hold the DCM error (p_0, k_xi = 0) beyond
+    # the box shrunk by a further hip_margin, i.e. what the ankles cannot capture (not the
+    # fast-convergence part of p_d), is asked of angular momentum, and never more than the DCM error
+    # itself in the direction that reduces it (standing: p_0 = ξ; walking: p_0 is the planned ZMP
+    # plus the error, so a small error never asks for a large hip motion)
     lo_h, hi_h = jnp.minimum(lo + bal.hip_margin, mid), jnp.maximum(hi - bal.hip_margin, mid)
-    acc_xy = w**2 * (com - p_c) + bal.hip * w**2 * (jnp.clip(xi, lo_h, hi_h) - xi)
+    p_0 = xi - dxi_ref / w
+    e_xi = xi - xi_ref
+    excess = jnp.clip(p_0, lo_h, hi_h) - p_0
+    hip_xy = jnp.where(excess * e_xi < 0, jnp.sign(excess) * jnp.minimum(jnp.abs(excess), jnp.abs(e_xi)), 0.0)
+    acc_xy = w**2 * (com - p_c) + bal.hip * w**2 * hip_xy
     on = jnp.any(active > 0.5)
     acc = target.acc.at[:2].set(jnp.where(on, acc_xy, target.acc[:2]))
     mask = jnp.asarray([0.0, 0.0, 1.0], target.kp.dtype)
