@@ -156,3 +156,12 @@ def test_balance_com_target_clamps_cop_and_adds_hip_strategy():
     assert xi > edge and np.isclose(float(out.acc[0]), expect, rtol=1e-9)
     off, _, _, _, tgt = run(qvel, jnp.zeros(2))
     assert np.allclose(off.acc, tgt.acc) and np.allclose(off.kp, tgt.kp) and np.allclose(off.kd, tgt.kd)
+
+
+def test_qp_beats_joint_pd_at_25Ns_sideways():
+    """25 N·s to the left and to the right: the QP hierarchy with capture-point balance stays up, the
+    joint-PD baseline falls in both directions (benchmarks/RESULTS.md has the whole sweep)."""
+    qp, pd = pushed("qp", 25.0), pushed("pd", 25.0)
+    _sane(qp)
+    assert qp.outcome.survived.all(), f"QP fell: lanes {np.nonzero(~qp.outcome.survived)[0]}"
+    assert not pd.outcome.survived.any(), "the joint-PD baseline survived: the comparison no longer holds"
