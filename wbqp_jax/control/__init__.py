@@ -3,6 +3,7 @@ reference generators, scripted behaviours (see `behaviours`), push sweep, plots 
 
 from wbqp_jax.control.baseline import JointPD
 from wbqp_jax.control.controller import (
+    Balance,
     ControllerState,
     Gains,
     StepInfo,
@@ -16,7 +17,7 @@ from wbqp_jax.control.references import Reference, StandingGeometry, standing_ge
 from wbqp_jax.control.sim import Push, TickLog, initial_data, simulate, support_forces
 
 __all__ = [
-    "ControllerState", "Gains", "JointPD", "Push", "Reference", "StandingGeometry", "StepInfo", "Targets", "TickLog",
+    "Balance", "ControllerState", "Gains", "JointPD", "Push", "Reference", "StandingGeometry", "StepInfo", "Targets", "TickLog",
     "WholeBodyController", "controller_step", "initial_data", "reference_policy", "simulate", "standing_geometry",
     "support_forces", "targets_from_reference",
 ]
