@@ -99,10 +99,11 @@ def test_float32_default_ipm_solves_wbc_levels(wbc64):
 
 def test_float32_normal_form_is_what_fails(wbc64):
     """The normal-form step (AᵀA/δ added to P) is the float32 failure the Schur form fixes; it must
-    still never lie about it (only SOLVED or MAX_ITER, finite, SOLVED lanes accurate)."""
+    still never lie about it (only SOLVED or MAX_ITER, finite, SOLVED lanes accurate). Its stalled dual
+    residual creeps down slowly, so the failure is measured at 50 iterations (the Schur form needs ≤ 10)."""
     form, qp, f_ref, _ = wbc64
     sub = jax.tree_util.tree_map(lambda a: a[:16], qp)
-    sol = _check_f32(form, sub, f_ref[:16], InteriorPoint(kkt="normal"), 0.0)
+    sol = _check_f32(form, sub, f_ref[:16], InteriorPoint(kkt="normal", max_iter=50), 0.0)
     assert np.mean(np.asarray(sol.status) == Status.SOLVED) < 0.9  # documents the failure mode
 
 

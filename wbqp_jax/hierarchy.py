@@ -119,7 +119,8 @@ class Stack:
     pin_tol: float = 1e-5
     reg: Regularization = Regularization(tau=1e-5, qdd=1e-5, lam=1e-5)
     reg_final: Regularization = Regularization(tau=1e-4, qdd=1e-4, lam=1e-4)
-    solver: InteriorPoint | ADMM = InteriorPoint()
+    # WBC levels converge in ≤ 16 iterations; a cap of 50 bounds what a failing lane costs the batch
+    solver: InteriorPoint | ADMM = InteriorPoint(max_iter=50)
     formulation: Formulation = Formulation.REDUCED
     pinning: Pinning = Pinning.BAND
     warm_start: bool = True

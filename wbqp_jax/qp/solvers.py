@@ -59,7 +59,8 @@ class InteriorPoint:
 
     Attributes:
       tol, rtol: stopping tolerances (module docstring); `None` picks dtype defaults.
-      max_iter: iteration cap (then status `MAX_ITER`).
+      max_iter: iteration cap (then status `MAX_ITER`). WBC levels take 5–16 iterations; badly scaled
+        generic QPs (entries over 6 orders of magnitude) take 30 and more, hence 100.
       rho_init, delta_init: initial proximal weights; each shrinks by (1 − α) per step down to
         `rho_min`, `delta_min`.
       rho_min, delta_min: floors of the proximal weights. None → 1e-8 / 1e-8 in float64 and
@@ -86,7 +87,7 @@ class InteriorPoint:
 
     tol: float | None = None
     rtol: float | None = None
-    max_iter: int = 50
+    max_iter: int = 100
     rho_init: float = 1e-6
     delta_init: float = 1e-4
     rho_min: float | None = None
