@@ -36,9 +36,10 @@ from wbqp_jax.control.sim import Push, TickLog, initial_data, simulate
 from wbqp_jax.robots import Robot
 
 CONTROL_EVERY = 5
-"""Default physics steps per control tick: 5 × 2 ms = 100 Hz. The hierarchy costs ~15 ms per tick on
-one CPU core, so 100 Hz keeps the demo within minutes; the rate study in benchmarks/closed_loop.py
-measures what 50 Hz and 250/500 Hz change in tracking."""
+"""Default physics steps per control tick: 5 × 2 ms = 100 Hz. The gains (`controller.Gains`) are
+chosen for it, and the hierarchy costs ~15 ms per tick on one CPU core, so 100 Hz keeps the demo within
+minutes. Measured (benchmarks/RESULTS.md, `benchmarks/closed_loop.py rate`): sway COM RMS error 1.6 /
+1.2 / 1.0 mm at 50 / 100 / 250 Hz; the 20 N·s forward push is marginal at 100 Hz and held at 250 Hz."""
 
 
 @dataclasses.dataclass(frozen=True)

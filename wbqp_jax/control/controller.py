@@ -28,7 +28,10 @@ plain PD on the reference, which after a push asks for more than the ankles can 
 spends the pelvis orientation on angular momentum and the robot falls earlier.
 
 Control rate: `behaviours.CONTROL_EVERY` = 5 physics steps of 2 ms (100 Hz, torque held in between).
-The gains are chosen for it (`Gains`); benchmarks/RESULTS.md (Closed loop) has the rate study.
+Why: the gains are chosen for it (`Gains`: ω·T ≤ 0.3) and one tick costs ~15 ms of a CPU core. The
+rate study (benchmarks/RESULTS.md, Closed loop) measured sway COM RMS 1.6 / 1.2 / 1.0 mm at
+50 / 100 / 250 Hz and fewer QP failures under a push at 250 Hz, where the marginal 20 N·s forward
+push also held: use 250 Hz where compute allows.
 
 Contacts: `Targets.contact` (N_S,) marks supports in contact (λ free, foot held at zero
 acceleration); others have λ ≤ 0 and follow their swing target. After a flight phase, supports
