@@ -26,8 +26,9 @@ import jax
 def _setup(float32: bool):
     if not float32:
         jax.config.update("jax_enable_x64", True)
-    jax.config.update("jax_compilation_cache_dir",
-                      os.environ.get("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/wbqp_jax/jax")))
+    from wbqp_jax.compile_cache import enable_compilation_cache
+
+    enable_compilation_cache(0.5)
 
 
 def _device() -> str:
