@@ -72,33 +72,11 @@ def scenario():
     return robot, tasks, levels
 
 
-FIELDS = {"com": "acc", "angular_momentum": "rate", "pelvis": "alpha", "swing": "acc", "posture": "qdd"}
-
-
 def make_inputs(robot, tasks):
     """`inputs(qpos, qvel, active, ff) -> (terms, task_terms, weights)` for one robot (jittable)."""
-    from mujoco import mjx
+    from wbqp_jax.tasks import biped_cascade_inputs
 
-    from wbqp_jax import dynamics as dyn
-
-    m = robot.m
-
-    def inputs(qpos, qvel, active, ff):
-        d = dyn.forward_terms(m, mjx.make_data(m).replace(qpos=qpos, qvel=qvel))
-        terms = dyn.whole_body_terms(robot, m, d, active)
-        out = {}
-        for name, task in tasks.items():
-            if name.startswith("contact"):
-                target = task.contact_target(qpos.dtype)
-            else:
-                target = task.hold_target(robot, m, d, kp=20.0, kd=5.0)
-                f = FIELDS[name]
-                target = target.replace(**{f: getattr(target, f) + ff[name]})
-            out[name] = task.evaluate(robot, m, d, target)
-        weights = {"contact_left": active[0], "contact_right": active[1], "swing": 1.0 - active[1]}
-        return terms, out, weights
-
-    return inputs
+    return lambda qpos, qvel, active, ff: biped_cascade_inputs(robot, tasks, qpos, qvel, active, ff)
 
 
 def states(robot, batch, seed, dtype):

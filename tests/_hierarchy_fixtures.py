@@ -234,29 +234,6 @@ def humanoid_cascade_setup(dtype=np.float64):
 def humanoid_cascade_inputs(robot, tasks, qpos, qvel, active, offsets):
     """`(terms, task_terms, weights)` at the state (qpos, qvel) for a contact state `active` (2,), with the
     tasks' targets = hold-current-pose targets plus `offsets` (a dict name → extra feed-forward acc)."""
-    import jax
-    import jax.numpy as jnp
-    from mujoco import mjx
+    from wbqp_jax.tasks import biped_cascade_inputs
 
-    from wbqp_jax import dynamics as dyn
-
-    m = robot.m
-    d = mjx.make_data(m).replace(qpos=qpos, qvel=qvel)
-    d = dyn.forward_terms(m, d)
-    terms = dyn.whole_body_terms(robot, m, d, active)
-    out = {}
-    for name, task in tasks.items():
-        if name.startswith("contact"):
-            target = task.contact_target(qpos.dtype)
-        else:
-            target = task.hold_target(robot, m, d, kp=20.0, kd=5.0)
-        if name in offsets:
-            field = {"posture": "qdd", "angular_momentum": "rate", "pelvis": "alpha"}.get(name, "acc")
-            target = target.replace(**{field: getattr(target, field) + offsets[name]})
-        out[name] = task.evaluate(robot, m, d, target)
-    weights = {
-        "contact_left": active[0],
-        "contact_right": active[1],
-        "swing": 1.0 - active[1],
-    }
-    return terms, out, weights
+    return biped_cascade_inputs(robot, tasks, qpos, qvel, active, offsets)

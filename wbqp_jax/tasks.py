@@ -356,6 +356,37 @@ def biped_cascade(robot: Robot, feet=("left_foot", "right_foot"), swing="right_f
     return tasks, levels
 
 
+# the feed-forward field of each target type (the term a caller offsets to command an acceleration)
+_FEEDFORWARD = {PointTarget: "acc", OrientationTarget: "alpha", PoseTarget: "acc", MomentumTarget: "rate",
+                JointTarget: "qdd"}
+
+
+def biped_cascade_inputs(robot: Robot, tasks, qpos, qvel, active, feedforward=None, kp=20.0, kd=5.0):
+    """`(terms, task_terms, weights)` of `biped_cascade`'s tasks at the state (qpos, qvel) (jittable).
+
+    `active` (2,) is the contact state of (left, right) foot: the contact tasks get zero-acceleration
+    targets, the others hold the current pose with gains (kp, kd) plus `feedforward[name]` (a dict over
+    any subset of the task names) added to their feed-forward term; the swing task is weighted
+    1 − active[1], so it is off while the right foot is in contact.
+    """
+    m = robot.m
+    d = dyn.forward_terms(m, mjx.make_data(m).replace(qpos=qpos, qvel=qvel))
+    terms = dyn.whole_body_terms(robot, m, d, active)
+    feedforward = feedforward or {}
+    out = {}
+    for name, task in tasks.items():
+        if name.startswith("contact"):
+            target = task.contact_target(qpos.dtype)
+        else:
+            target = task.hold_target(robot, m, d, kp=kp, kd=kd)
+        if name in feedforward:
+            field = _FEEDFORWARD[type(target)]
+            target = target.replace(**{field: getattr(target, field) + feedforward[name]})
+        out[name] = task.evaluate(robot, m, d, target)
+    weights = {"contact_left": active[0], "contact_right": active[1], "swing": 1.0 - active[1]}
+    return terms, out, weights
+
+
 # ------------------------------------------------------------------------------------------------
 # SO(3)
 
