@@ -392,10 +392,5 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     x, y, z = lift(st.x, st.y, st.z)
     x = jnp.where(ok_inputs, x, 0.0)
     sol = kkt.solution_from(d0, x, y, z, st.status, st.k)
-    # Never SOLVED with a non-finite value (e.g. an overflow in the final unscaling).
-    finite = jnp.all(jnp.isfinite(sol.x)) & jnp.all(jnp.isfinite(sol.y)) & jnp.all(jnp.isfinite(sol.z))
-    finite &= jnp.all(jnp.isfinite(sol.z_box))
-    sol = sol.replace(status=jnp.where(finite | (sol.status != Status.SOLVED), sol.status,
-                                       jnp.int32(Status.NUMERICAL_ERROR)).astype(jnp.int32))
     s = jnp.where(bnd0.mask > 0, to_groups0(st.s / g_s), 1.0)
     return sol, s, z

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wbqp_jax._pytree import pytree_dataclass
-from wbqp_jax.qp.problem import QP, Solution
+from wbqp_jax.qp.problem import QP, Solution, Status
 
 HIGHEST = jax.lax.Precision.HIGHEST
 
@@ -468,9 +468,16 @@ def solve_equilibrated(M, r, n_pos, refine=3, eps=1e-11, passes=6):
 
 
 def solution_from(d: Dense, x, y, zk, status, iterations) -> Solution:
-    """Assemble a `Solution` with contract residuals computed from the returned (x, y, z, z_box)."""
+    """Assemble a `Solution` with contract residuals computed from the returned (x, y, z, z_box).
+
+    A lane is never `SOLVED` with a non-finite returned value (e.g. an overflow in the final
+    unscaling): such a lane becomes `NUMERICAL_ERROR`, whichever solver produced it.
+    """
     z, z_box = contract_duals(d, zk)
     r = residuals(d, x, y, z, z_box)
+    finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(z))
+    finite &= jnp.all(jnp.isfinite(z_box))
+    status = jnp.where(finite | (status != Status.SOLVED), status, Status.NUMERICAL_ERROR)
     return Solution(
         x=x, y=y, z=z, z_box=z_box,
         status=jnp.asarray(status, jnp.int32),
