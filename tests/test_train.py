@@ -69,6 +69,21 @@ def test_jax_ppo_tiny_run_completes_and_loss_decreases():
     assert max(jax.tree.leaves(moved)) > 0
 
 
+def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
+    from train.jax_ppo import load_params, main
+
+    main(["--env", "wbqp/HumanoidBalancePD-v0", "--num-envs", "2", "--rollout-length", "4", "--epochs", "1",
+          "--minibatches", "1", "--iterations", "3", "--episode-length", "6", "--checkpoint-every", "0",
+          "--out", str(tmp_path)])
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["iterations"] == 3 and summary["env_steps"] == 3 * 2 * 4
+    rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    assert [r["iteration"] for r in rows] == [1, 2]
+    params, meta = load_params(tmp_path / "params.pkl")
+    assert meta["env_id"] == "wbqp/HumanoidBalancePD-v0"
+    assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(params))
+
+
 def test_evaluate_summary_bins_success_by_impulse():
     from train.evaluate import EvalConfig, summarize
 

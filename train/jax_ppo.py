@@ -302,6 +302,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--episode-length", type=int, default=None)
     ap.add_argument("--devices", type=int, default=1, help="shard over this many devices (0: all)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--checkpoint-every", type=float, default=60.0,
+                    help="also save params.pkl and summary.json every this many seconds of training, so a "
+                         "run killed at an outer time limit keeps its latest policy")
     ap.add_argument("--float32", action="store_true")
     ap.add_argument("--out", required=True, help="output folder")
     a = ap.parse_args(argv)
@@ -332,6 +335,22 @@ def main(argv: list[str] | None = None) -> None:
     log = open(out / "metrics.jsonl", "w")
     t_train = time.perf_counter()
     done_iters = 1
+    meta = {"env_id": a.env, "config": dataclasses.asdict(cfg)}
+
+    def checkpoint() -> dict:
+        wall = time.perf_counter() - t_train
+        save_params(ts.params, out / "params.pkl", meta)
+        summary = {
+            "env_id": a.env, "config": dataclasses.asdict(cfg), "devices": n_dev, "float32": a.float32,
+            "init_s": t_init, "first_iteration_s (compile+run)": t_compile, "iterations": done_iters,
+            "env_steps": done_iters * steps_per_iter, "train_wall_s_after_first": wall,
+            "steps_per_s_after_first": (done_iters - 1) * steps_per_iter / wall if wall > 0 else None,
+            "hardware": hardware(),
+        }
+        (out / "summary.json").write_text(json.dumps(summary, indent=2))
+        return summary
+
+    t_saved = t_train
     for it in range(1, a.iterations):
         if a.time_budget is not None and time.perf_counter() - t_train > a.time_budget:
             break
@@ -345,21 +364,15 @@ def main(argv: list[str] | None = None) -> None:
                    steps_per_s=steps_per_iter / dt, wall_s=time.perf_counter() - t_train)
         log.write(json.dumps(row) + "\n")
         log.flush()
+        if time.perf_counter() - t_saved > a.checkpoint_every:
+            checkpoint()
+            t_saved = time.perf_counter()
         if it % 10 == 0:
             print(f"it {it:4d}  steps {row['env_steps']:>9d}  {row['steps_per_s']:>9.0f} steps/s  "
                   f"reward {row['mean_reward']:+.3f}  falls {row['falls']:.0f}  loss {row['loss_after']:.4f}",
                   flush=True)
     log.close()
-    wall = time.perf_counter() - t_train
-    save_params(ts.params, out / "params.pkl", {"env_id": a.env, "config": dataclasses.asdict(cfg)})
-    summary = {
-        "env_id": a.env, "config": dataclasses.asdict(cfg), "devices": n_dev, "float32": a.float32,
-        "init_s": t_init, "first_iteration_s (compile+run)": t_compile, "iterations": done_iters,
-        "env_steps": done_iters * steps_per_iter, "train_wall_s_after_first": wall,
-        "steps_per_s_after_first": (done_iters - 1) * steps_per_iter / wall if wall > 0 else None,
-        "hardware": hardware(),
-    }
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    summary = checkpoint()
     print(json.dumps(summary, indent=2))
 
 
