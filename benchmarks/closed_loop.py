@@ -2,6 +2,7 @@
 
     python benchmarks/closed_loop.py rate  [--behaviour sway] [--rates 2 5 10] [--push 20] [--out rate.json]
     python benchmarks/closed_loop.py batch [--batch-sizes 1 8 64] [--seconds 0.5] [--float32] [--out batch.json]
+    python benchmarks/closed_loop.py jump  [--apex 0.18 0.2] [--controllers jump default] [--out jump.json]
 
 `rate`: one behaviour under different control periods (`control_every` physics steps of 2 ms with the
 torque held); reports COM tracking error, survival and wall time per simulated second; with `--push J`
@@ -9,6 +10,10 @@ also a standing push of J N·s in 4 directions (0/90/180/270°) per rate (surviv
 `batch`: the push-recovery scenario with `B` robots in one `jit(vmap(simulate))` call; reports
 compile time separately from steady state (`block_until_ready`), control ticks per second and robot
 physics steps per second, for the QP controller and the joint-PD baseline (the peer) in the same run.
+`jump`: the vertical jump for each planned COM apex under each controller (`jump`: the jump's own
+controller with the angular-momentum task, `behaviours.jump_controller`; `default`: without it);
+reports take-off, flight time, apex (COM and pelvis), base tilt at take-off / in flight / after
+touch-down, time survived after touch-down, QP failure rate and torque-limit violation.
 Runs unchanged on a GPU (`JAX_PLATFORMS=cuda`); the device is printed and stored.
 """
 
@@ -116,6 +121,41 @@ def batch_study(args) -> dict:
             "dtype": "float32" if args.float32 else "float64", "device": _device(), "rows": rows}
 
 
+def jump_study(args) -> dict:
+    import jax.numpy as jnp
+    import numpy as np
+
+    from wbqp_jax.control import references as R
+    from wbqp_jax.control.behaviours import default_controller, jump_controller, jump_metrics, run_chunked
+    from wbqp_jax.control.metrics import outcome
+    from wbqp_jax.control.sim import Push
+    from wbqp_jax.robots import load_humanoid
+
+    robot = load_humanoid()
+    dt = robot.dt * args.control_every
+    geo = R.standing_geometry(robot)
+    pushes = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (args.batch, *jnp.shape(x))), Push.none())
+    rows = []
+    for name in args.controllers:
+        ctrl = jump_controller(robot) if name == "jump" else default_controller(robot)
+        for apex in args.apex:
+            ref, plan = R.jump(geo, dt, apex=apex)
+            t0 = time.time()
+            log, info = run_chunked(robot, "qp", ref, pushes, control_every=args.control_every, ctrl=ctrl)
+            wall = time.time() - t0
+            out = outcome(log, tau_min=robot.tau_min, tau_max=robot.tau_max, mu_sim=1.0, mu_qp=robot.mu,
+                          qp_failed=info.qp_failed)
+            m = jump_metrics(log, plan, dt, survived=bool(out.survived[0]))
+            row = {"controller": name, "apex_planned_m": apex, "ticks": ref.n_ticks, "survived": bool(out.survived.all()),
+                   **m, "qp_failure_rate": float(out.qp_failure_rate.mean()),
+                   "torque_violation": float(out.torque_violation.max()),
+                   "friction_violation": float(out.friction_violation.max()), "wall_s_incl_compile": wall}
+            rows.append(row)
+            print(json.dumps(row))
+    return {"study": "jump", "control_every": args.control_every, "batch": args.batch, "device": _device(),
+            "rows": rows}
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="study", required=True)
@@ -129,12 +169,17 @@ def main(argv=None):
     b.add_argument("--seconds", type=float, default=0.5)
     b.add_argument("--control-every", type=int, default=5)
     b.add_argument("--repeats", type=int, default=3)
-    for sp in (r, b):
+    j = sub.add_parser("jump")
+    j.add_argument("--apex", type=float, nargs="+", default=[0.18], help="planned COM rise above standing, m")
+    j.add_argument("--controllers", nargs="+", choices=("jump", "default"), default=["jump"])
+    j.add_argument("--control-every", type=int, default=5)
+    j.add_argument("--batch", type=int, default=1)
+    for sp in (r, b, j):
         sp.add_argument("--float32", action="store_true")
         sp.add_argument("--out", default=None, help="JSON output file")
     args = p.parse_args(argv)
     _setup(args.float32)
-    res = rate_study(args) if args.study == "rate" else batch_study(args)
+    res = {"rate": rate_study, "batch": batch_study, "jump": jump_study}[args.study](args)
     if args.out:
         with open(args.out, "w") as f:
             json.dump(res, f, indent=2)

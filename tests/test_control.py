@@ -8,7 +8,7 @@ simulation, no NaN, no failed QP.
 import numpy as np
 import pytest
 
-from wbqp_jax.control.behaviours import body_positions
+from wbqp_jax.control.behaviours import body_positions, jump_metrics
 
 from _control_fixtures import BATCH, behaviour, humanoid, pushed
 
@@ -91,19 +91,28 @@ def test_qp_walks_forward():
     assert r.outcome.torque_violation[0] < 0.05
 
 
-def test_qp_jump_leaves_the_ground():
-    """Take-off only: the landing does not succeed yet (benchmarks/RESULTS.md: the pelvis pitches during
-    push-off and flight, 0.8 rad before touch-down, so the robot never lands upright)."""
+def test_qp_jump_leaves_the_ground_and_lands_upright():
+    """Vertical jump (issue 5), both lanes: crouch, push-off with the centroidal angular momentum held
+    at zero (`jump_controller`), a flight phase with no loaded foot, COM and pelvis at least 15 cm above
+    standing, and a landing on both feet that stays upright for the rest of the run (> 1 s)."""
     r = behaviour("jump")
-    assert not r.outcome.nan.any()
-    z = r.log.qpos[0, :, 2]
-    flight = r.log.n_contacts[0] == 0
-    assert flight.any()
-    k = int(np.argmax(flight))
-    # upright at take-off, and the pelvis rises at least 15 cm above standing during the flight
-    assert z[k: k + 40].max() - z[0] > 0.15
-
-
+    _sane(r)
+    assert r.outcome.survived.all(), f"fell at {r.outcome.fall_time}"
+    plan = r.extra
+    for lane in range(BATCH):
+        m = jump_metrics(r.log, plan, r.dt, lane=lane, survived=bool(r.outcome.survived[lane]))
+        n_c = r.log.n_contacts[lane]
+        k_to, k_td = int(round(m["takeoff_time"] / r.dt)), int(round(m["touchdown_time"] / r.dt))
+        # take-off: a flight phase of several ticks with no loaded foot, near the planned one
+        assert np.all(n_c[k_to:k_td] == 0) and m["flight_time"] >= 0.25
+        assert abs(m["takeoff_time"] - plan.t_takeoff) < 0.05
+        assert m["com_apex"] >= 0.15 and m["jump_apex"] >= 0.15
+        # upright in flight and after touch-down; the base dips and comes back to standing height
+        assert m["tilt_flight_max"] < 0.2 and m["tilt_after_landing_max"] < 0.2
+        assert m["time_after_landing"] >= 1.0 and m["landed_upright"] == 1.0
+        z = r.log.qpos[lane, :, 2]
+        assert z[k_td:].min() > z[0] - 0.15 and abs(z[-1] - z[0]) < 0.02
+        assert np.all(n_c[-50:] == 2)  # both feet loaded for the last 0.5 s
 def test_qp_weight_shift_single_leg():
     r = behaviour("weight_shift")
     _sane(r)

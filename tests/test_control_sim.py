@@ -78,14 +78,44 @@ def test_walk_plan_is_lipm_consistent():
 
 def test_jump_reference_phases():
     geo = R.standing_geometry(humanoid())
-    ref, plan = R.jump(geo, 0.01, apex=0.2)
-    assert np.isclose(plan.v_takeoff, np.sqrt(2 * 9.81 * 0.2))
+    dt = 0.01
+    ref, plan = R.jump(geo, dt, apex=0.2)
+    # take-off near standing height (push over the crouch depth, rounded to whole ticks), apex 0.2 m
+    # above the standing COM; the push ends on a tick
+    assert abs(plan.z_takeoff - geo.com[2]) < 5e-3
+    assert np.isclose(plan.v_takeoff, np.sqrt(2 * 9.81 * (0.2 + geo.com[2] - plan.z_takeoff)))
+    assert np.isclose(plan.t_takeoff / dt, round(plan.t_takeoff / dt))
+    t = np.arange(ref.n_ticks) * dt
     contact = np.asarray(ref.contact)
-    t = np.arange(ref.n_ticks) * 0.01
     assert np.all(contact[t < plan.t_takeoff - 0.011] == 1.0) and np.all(contact[t > plan.t_takeoff + 0.011] == 0.0)
     assert np.any(np.asarray(ref.sense_contact) == 1.0)
-    vz = np.asarray(ref.com_vel)[:, 2]
+    z, vz = np.asarray(ref.com)[:, 2], np.asarray(ref.com_vel)[:, 2]
     assert np.isclose(vz.max(), plan.v_takeoff, atol=0.2)
+    assert np.isclose(z.max() - geo.com[2], 0.2, atol=2e-3)
+    # angular-momentum task on while the feet push, off in flight; foot tasks off from take-off on
+    mw, fw = np.asarray(ref.momentum_weight), np.asarray(ref.foot_weight)
+    assert np.all(mw[t < plan.t_takeoff] == 1.0) and np.all(mw[t >= plan.t_takeoff] == 0.0)
+    assert np.all(fw[t < plan.t_takeoff] == 1.0) and np.all(fw[t >= plan.t_takeoff] == 0.0)
+    # the landing dip continues the fall smoothly (no velocity step), bottoms out, and returns to standing
+    assert _fd_consistent(z, vz, dt, 0.1)
+    land = t >= plan.t_land_expected
+    assert np.isclose(vz[land][0], -plan.v_takeoff, atol=0.3)
+    assert -0.12 < z[land].min() - geo.com[2] < -0.04 and abs(z[-1] - geo.com[2]) < 0.01
+    with pytest.raises(ValueError, match="apex"):
+        R.jump(geo, dt, apex=0.05, crouch=0.1, push_height=0.2)
+
+
+def test_controller_momentum_task_option():
+    """`momentum=True` adds the angular-momentum task to the COM level; the default stack is unchanged."""
+    from wbqp_jax.control.controller import WholeBodyController
+
+    robot = humanoid()
+    plain = WholeBodyController.create(robot)
+    ctrl = WholeBodyController.create(robot, momentum=True)
+    assert "angular_momentum" not in plain.task_dims() and plain.momentum is None
+    assert ctrl.stack.levels[1] == ("com", "angular_momentum") and ctrl.task_dims()["angular_momentum"] == 3
+    with pytest.raises(ValueError, match="angular_momentum"):
+        WholeBodyController.create(robot, momentum=True, levels=plain.stack.levels)
 
 
 def test_weight_shift_schedule():

@@ -10,7 +10,8 @@ Behaviours (in the order of the project's priorities):
     push          standing, then an impulse at the pelvis (batch lanes: directions × magnitudes)
     weight_shift  COM over the left foot, right foot lifted 5 cm for 1.5 s, back to double support
     walk          LIPM/DCM walking forward, 6 steps planned at 0.6 m/s
-    jump          vertical jump: crouch, push-off, flight, landing
+    jump          vertical jump: crouch, push-off, flight, landing (its own controller, `jump_controller`:
+                  the default one plus the centroidal angular-momentum task)
 
 Controllers: "qp" (the whole-body QP hierarchy, `controller.WholeBodyController`) or "pd" (the
 joint-PD baseline). Everything runs through one jitted, vmapped `simulate` per (behaviour, controller,
@@ -35,6 +36,9 @@ from wbqp_jax.control.metrics import Outcome, outcome
 from wbqp_jax.control.sim import Push, TickLog, initial_data, simulate
 from wbqp_jax.robots import Robot
 
+JUMP_APEX = 0.2
+"""Planned COM rise of the `jump` behaviour above the standing COM height, m (issue 5 asks for ≥ 0.15)."""
+
 CONTROL_EVERY = 5
 """Default physics steps per control tick: 5 × 2 ms = 100 Hz. The gains (`controller.Gains`) are
 chosen for it, and the hierarchy costs ~15 ms per tick on one CPU core, so 100 Hz keeps the demo within
@@ -44,12 +48,14 @@ minutes. Measured (benchmarks/RESULTS.md, `benchmarks/closed_loop.py rate`): swa
 
 @dataclasses.dataclass(frozen=True)
 class BehaviourSpec:
-    """A behaviour: `reference(geo, dt) -> (Reference, extra)`, a push maker, and its name."""
+    """A behaviour: `reference(geo, dt) -> (Reference, extra)`, a push maker, its name, and the QP
+    controller it runs under (`controller(robot)`; default `default_controller`)."""
 
     name: str
     reference: Callable[[refs.StandingGeometry, float], tuple[refs.Reference, Any]]
     description: str
     pushes: Callable[[int], Push] | None = None  # batch size -> batched Push (leading axis)
+    controller: Callable[[Robot], WholeBodyController] | None = None
 
 
 def push_grid(magnitudes, directions_deg, *, t_start: float = 0.5, duration: float = 0.1) -> tuple[Push, np.ndarray]:
@@ -81,7 +87,9 @@ BEHAVIOURS: dict[str, BehaviourSpec] = {
     "weight_shift": BehaviourSpec("weight_shift", lambda g, dt: (refs.weight_shift(g, dt), None),
                                   "COM over the left foot, right foot up 5 cm for 1.5 s, and back"),
     "walk": BehaviourSpec("walk", lambda g, dt: refs.walk(g, dt, speed=0.6), "LIPM/DCM walking forward, planned 0.6 m/s"),
-    "jump": BehaviourSpec("jump", lambda g, dt: refs.jump(g, dt, apex=0.2), "vertical jump, planned apex 0.2 m"),
+    "jump": BehaviourSpec("jump", lambda g, dt: refs.jump(g, dt, apex=JUMP_APEX),
+                          f"vertical jump, planned COM apex {JUMP_APEX} m above standing",
+                          controller=lambda robot: jump_controller(robot)),
 }
 
 
@@ -167,6 +175,13 @@ def default_controller(robot: Robot) -> WholeBodyController:
 
 
 @functools.lru_cache(maxsize=8)
+def jump_controller(robot: Robot) -> WholeBodyController:
+    """`default_controller` plus the centroidal angular-momentum task in the COM level
+    (`momentum=True`), which the jump reference turns on while the feet push."""
+    return WholeBodyController.create(robot, balance=Balance(), momentum=True)
+
+
+@functools.lru_cache(maxsize=8)
 def default_baseline(robot: Robot) -> JointPD:
     return JointPD.from_robot(robot)
 
@@ -223,7 +238,8 @@ def run_behaviour(name: str, robot: Robot, *, controller: str = "qp", batch: int
     d0_dtype = jnp.zeros(()).dtype
     pushes = jax.tree_util.tree_map(lambda x: jnp.asarray(np.asarray(x), dtype=d0_dtype), pushes)
     n_lanes = int(np.asarray(pushes.impulse).shape[0])
-    ctrl = ctrl if ctrl is not None else (default_controller(robot) if controller == "qp" else None)
+    if ctrl is None and controller == "qp":
+        ctrl = spec.controller(robot) if spec.controller is not None else default_controller(robot)
     noise = base_vel_noise if spec.pushes is None and np.all(np.asarray(pushes.impulse) == 0) else 0.0
     log, info = run_chunked(robot, controller, ref, pushes, control_every=control_every, ctrl=ctrl,
                             progress=progress, base_vel_noise=noise)
@@ -268,9 +284,39 @@ def _behaviour_metrics(name: str, robot: Robot, log: TickLog, ref: refs.Referenc
         m["walk_distance"] = float(x[-1] - x[0]) if alive[0] else 0.0
         m["walk_speed"] = float((x[k1] - x[k0]) / ((k1 - k0) * dt)) if alive[0] else 0.0
     if name == "jump":
-        n_c = log.n_contacts[0]
-        m["flight_time"] = float(np.sum(n_c == 0) * dt)
-        z0 = z[0, 0]
-        m["jump_apex"] = float(np.max(z[0]) - z0) if alive[0] else 0.0
-        m["landed_upright"] = float(alive[0] and m["flight_time"] > 0)
+        m.update(jump_metrics(log, extra, dt, survived=bool(alive[0])))
     return m
+
+
+def jump_metrics(log: TickLog, plan: refs.JumpPlan, dt: float, *, lane: int = 0, survived: bool = True,
+                 upright_tilt: float = 0.3) -> dict[str, float]:
+    """Take-off, flight, apex and landing of one lane of a jump (numpy `TickLog` with a lane axis).
+
+    Take-off is the first tick after the push starts with no loaded foot, touch-down the first
+    later tick with one; `flight_time` is the time between them. `jump_apex` and `com_apex` are the
+    highest floating-base and COM heights above their initial values; `tilt_*` the largest base tilt
+    from vertical in flight and after touch-down; `landed_upright` is 1 when the robot took off, landed,
+    never fell (`survived`), and stayed within `upright_tilt` rad of vertical after touch-down.
+    """
+    from wbqp_jax.control.metrics import base_tilt
+
+    n_c, t = log.n_contacts[lane], log.t[lane]
+    qpos = log.qpos[lane]
+    z, zc = qpos[:, 2], log.com[lane, :, 2]
+    tilt = base_tilt(qpos)
+    air = (n_c == 0) & (t >= plan.t_push)
+    k_to = int(np.argmax(air)) if air.any() else len(t)
+    down = (n_c > 0) & (np.arange(len(t)) > k_to)
+    k_td = int(np.argmax(down)) if down.any() else len(t)
+    took_off, landed = k_to < len(t), k_td < len(t)
+    out = {"takeoff_time": float(t[k_to]) if took_off else float("nan"),
+           "touchdown_time": float(t[k_td]) if landed else float("nan"),
+           "flight_time": float((k_td - k_to) * dt) if took_off else 0.0,
+           "jump_apex": float(np.nanmax(z) - z[0]), "com_apex": float(np.nanmax(zc) - zc[0]),
+           "tilt_takeoff": float(tilt[k_to]) if took_off else float("nan"),
+           "tilt_flight_max": float(np.max(tilt[k_to:k_td])) if took_off else float("nan"),
+           "tilt_after_landing_max": float(np.max(tilt[k_td:])) if landed else float("nan"),
+           "time_after_landing": float((len(t) - k_td) * dt) if landed else 0.0,
+           "base_height_after_landing_min": float(np.min(z[k_td:])) if landed else float("nan")}
+    out["landed_upright"] = float(took_off and landed and survived and out["tilt_after_landing_max"] < upright_tilt)
+    return out

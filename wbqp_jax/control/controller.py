@@ -21,6 +21,12 @@ The default priority stack (highest first):
     2  pelvis, torso    orientation of the pelvis and of the torso (3 rows each)
     3  posture          every actuated joint to the standing pose (the last level also regularizes)
 
+With `create(..., momentum=True)` the COM level also holds `angular_momentum`, the centroidal angular
+momentum k_G driven to zero (`AngularMomentumTask`, 3 rows) with the traced weight
+`Targets.momentum_weight` (0 removes it): the jump turns it on while the feet push, so that the body
+leaves the ground without spin (k_G is conserved in flight, so its take-off value decides how much the
+body rotates before landing).
+
 Balance (optional, `create(..., balance=Balance())`; on in `behaviours.default_controller`): the
 horizontal COM rows follow a capture-point (DCM) law with the centre of pressure clamped into the
 loaded soles and a hip strategy where the DCM leaves them (`Balance`). Without it the COM rows are a
@@ -58,10 +64,12 @@ from wbqp_jax.qp.solvers import InteriorPoint
 from wbqp_jax.control.sim import support_forces
 from wbqp_jax.robots import Robot
 from wbqp_jax.tasks import (
+    AngularMomentumTask,
     ComTask,
     FrameOrientationTask,
     FrameTask,
     JointTarget,
+    MomentumTarget,
     OrientationTarget,
     PointTarget,
     PoseTarget,
@@ -89,6 +97,7 @@ class Gains:
     foot_kd: float = 40.0
     posture_kp: float = 64.0
     posture_kd: float = 16.0
+    momentum_kd: float = 10.0  # 1/s: k̇_G = −Kd k_G (angular-momentum task, when the controller has one)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -126,8 +135,11 @@ class Targets:
     """Traced references of every task of the default stack (see the module docstring).
 
     feet: `PoseTarget` whose leaves have a leading N_S axis; contact, sense_contact, foot_weight (N_S,);
-    com: `PointTarget`; pelvis, torso: `OrientationTarget`; posture: `JointTarget`;
-    delta_b: dict task name → (rows,) additive offset of that task's b_t.
+    com: `PointTarget`; pelvis, torso: `OrientationTarget`; posture: `JointTarget`; momentum:
+    `MomentumTarget` with its weight `momentum_weight` () (used only by a controller with
+    `momentum=True`); delta_b: dict task name → (rows,) additive offset of that task's b_t.
+    `foot_weight` weights a foot's task while that support is not in contact (a loaded support's contact
+    task always has weight 1); 0 leaves the leg to the posture level (in flight).
     """
 
     feet: PoseTarget
@@ -135,9 +147,11 @@ class Targets:
     pelvis: OrientationTarget
     torso: OrientationTarget
     posture: JointTarget
+    momentum: MomentumTarget
     contact: jax.Array
     sense_contact: jax.Array
     foot_weight: jax.Array
+    momentum_weight: jax.Array
     delta_b: dict
 
 
@@ -185,14 +199,17 @@ class WholeBodyController:
     contact_force: float = 20.0
     balance: Balance | None = None
     omega: float = 1.0  # √(g / z_c) of the standing pose (Balance)
+    momentum: AngularMomentumTask | None = None
 
     @staticmethod
     def create(robot: Robot, *, gains: Gains | None = None, solver=None, torso_body: str = "torso",
                pelvis_body: str | None = None, q_stand: np.ndarray | None = None, pin_tol: float = 1e-5,
                levels: tuple[tuple[str, ...], ...] | None = None,
-               balance: Balance | None = None) -> "WholeBodyController":
+               balance: Balance | None = None, momentum: bool = False) -> "WholeBodyController":
         """The default stack (module docstring) on `robot`. `levels` may regroup the task names;
-        `balance` switches on capture-point feedback of the horizontal COM rows (`Balance`)."""
+        `balance` switches on capture-point feedback of the horizontal COM rows (`Balance`);
+        `momentum` adds the centroidal angular-momentum task `angular_momentum` (to the COM level
+        unless `levels` places it)."""
         mm = robot.mj_model
         if robot.N_S > len(FOOT_NAMES):
             raise ValueError(f"at most {len(FOOT_NAMES)} supports are supported, robot has {robot.N_S}")
@@ -205,7 +222,11 @@ class WholeBodyController:
         posture = PostureTask.create(robot, name="posture")
         names = tuple(f.name for f in feet)
         if levels is None:
-            levels = (names, ("com",), ("pelvis", "torso"), ("posture",))
+            levels = (names, ("com", "angular_momentum") if momentum else ("com",), ("pelvis", "torso"), ("posture",))
+        placed = any("angular_momentum" in lv for lv in levels)
+        if placed != momentum:
+            raise ValueError(f"levels must name 'angular_momentum' exactly when momentum=True; got momentum={momentum}, "
+                             f"levels={levels}")
         solver = solver or InteriorPoint(tol=1e-6, max_iter=50)
         stack = Stack(levels=levels, solver=solver, pin_tol=pin_tol)
         q_stand = robot.keyframe_qpos() if q_stand is None else np.asarray(q_stand, float)
@@ -221,7 +242,8 @@ class WholeBodyController:
         return WholeBodyController(robot=robot, feet=feet, com=com, pelvis=pelvis, torso=torso, posture=posture,
                                    stack=stack, gains=gains or Gains(), q_stand=q_stand,
                                    feet_stand_z=geo.feet[:, 2].copy(), balance=balance,
-                                   omega=float(np.sqrt(GRAVITY / z_c)))
+                                   omega=float(np.sqrt(GRAVITY / z_c)),
+                                   momentum=AngularMomentumTask(name="angular_momentum") if momentum else None)
 
     @property
     def task_names(self) -> tuple[str, ...]:
@@ -231,6 +253,8 @@ class WholeBodyController:
         out = {f.name: f.dim for f in self.feet}
         out.update({"com": self.com.dim, "pelvis": self.pelvis.dim, "torso": self.torso.dim,
                     "posture": self.posture.dim})
+        if self.momentum is not None:
+            out[self.momentum.name] = self.momentum.dim
         return out
 
     def init(self, d: mjx.Data) -> ControllerState:
@@ -255,7 +279,8 @@ class WholeBodyController:
         z, o = jnp.zeros_like(c), jnp.ones_like(c)
         return jnp.stack([jnp.stack([c, -s, z]), jnp.stack([s, c, z]), jnp.stack([z, z, o])])
 
-    def _assemble(self, d, *, com_pos, com_vel, com_acc, feet: PoseTarget, contact, sense) -> Targets:
+    def _assemble(self, d, *, com_pos, com_vel, com_acc, feet: PoseTarget, contact, sense, foot_weight=None,
+                  momentum_weight=None) -> Targets:
         robot, g = self.robot, self.gains
         dt = d.qpos.dtype
         v3 = lambda x: jnp.full(3, x, dt)  # noqa: E731
@@ -268,16 +293,20 @@ class WholeBodyController:
                               qdd=jnp.zeros(nu, dt), kp=jnp.full(nu, g.posture_kp, dt),
                               kd=jnp.full(nu, g.posture_kd, dt))
         dims = self.task_dims()
+        foot_weight = jnp.ones(robot.N_S, dt) if foot_weight is None else jnp.asarray(foot_weight, dt)
+        momentum_weight = jnp.zeros((), dt) if momentum_weight is None else jnp.asarray(momentum_weight, dt)
         return Targets(feet=feet, com=PointTarget(pos=com_pos, vel=com_vel, acc=com_acc, kp=v3(g.com_kp),
                                                   kd=v3(g.com_kd)),
-                       pelvis=orient, torso=orient, posture=posture, contact=jnp.asarray(contact, dt),
-                       sense_contact=jnp.asarray(sense, dt), foot_weight=jnp.ones(robot.N_S, dt),
+                       pelvis=orient, torso=orient, posture=posture,
+                       momentum=MomentumTarget(h=z3, rate=z3, kd=v3(g.momentum_kd)), contact=jnp.asarray(contact, dt),
+                       sense_contact=jnp.asarray(sense, dt), foot_weight=foot_weight, momentum_weight=momentum_weight,
                        delta_b={n: jnp.zeros(k, dt) for n, k in dims.items()})
 
 
 def targets_from_reference(ctrl: WholeBodyController, ref, d: mjx.Data) -> Targets:
     """Targets of one tick from a `references.Reference` tick `ref` (feet keep their standing,
-    upright orientation; the pelvis and torso are held upright with their current heading)."""
+    upright orientation; the pelvis and torso are held upright with their current heading; foot and
+    angular-momentum weights from the reference)."""
     g = ctrl.gains
     dt = d.qpos.dtype
     n_s = ctrl.robot.N_S
@@ -287,7 +316,8 @@ def targets_from_reference(ctrl: WholeBodyController, ref, d: mjx.Data) -> Targe
                       acc=jnp.concatenate([zeros3, ref.feet_acc], axis=1), kp=jnp.full((n_s, 6), g.foot_kp, dt),
                       kd=jnp.full((n_s, 6), g.foot_kd, dt))
     return ctrl._assemble(d, com_pos=ref.com, com_vel=ref.com_vel, com_acc=ref.com_acc, feet=feet,
-                          contact=ref.contact, sense=ref.sense_contact)
+                          contact=ref.contact, sense=ref.sense_contact, foot_weight=ref.foot_weight,
+                          momentum_weight=ref.momentum_weight)
 
 
 def _sensed_contact(ctrl: WholeBodyController, d: mjx.Data, targets: Targets) -> jax.Array:
@@ -372,12 +402,15 @@ def controller_step(ctrl: WholeBodyController, state: ControllerState, d: mjx.Da
         on = active[i]
         tgt = tgt.replace(acc=tgt.acc * (1 - on), kp=tgt.kp * (1 - on), kd=tgt.kd * (1 - on))
         tasks[foot.name] = foot.evaluate(robot, m, d, tgt)
-        weights[foot.name] = targets.foot_weight[i]
+        weights[foot.name] = jnp.where(on > 0.5, 1.0, targets.foot_weight[i])
     com_target = targets.com if ctrl.balance is None else balance_com_target(ctrl, d, active, targets.com)
     tasks["com"] = ctrl.com.evaluate(robot, m, d, com_target)
     tasks["pelvis"] = ctrl.pelvis.evaluate(robot, m, d, targets.pelvis)
     tasks["torso"] = ctrl.torso.evaluate(robot, m, d, targets.torso)
     tasks["posture"] = ctrl.posture.evaluate(robot, m, d, targets.posture)
+    if ctrl.momentum is not None:
+        tasks[ctrl.momentum.name] = ctrl.momentum.evaluate(robot, m, d, targets.momentum)
+        weights[ctrl.momentum.name] = targets.momentum_weight
     tasks = {n: TaskTerms(J=t.J, b=t.b + targets.delta_b[n]) for n, t in tasks.items()}
     sol: HierarchySolution = solve_hierarchy(ctrl.stack, terms, tasks, weights)
     finite = jnp.all(jnp.isfinite(sol.tau))

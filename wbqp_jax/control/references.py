@@ -10,6 +10,10 @@ Quantities (world frame, z up):
   contact                  (N_S,)    1.0 where the schedule wants the support loaded, 0.0 where not.
   sense_contact            (N_S,)    1.0 where the controller should decide contact from the measured
                                      foot height instead (landing after a flight phase).
+  foot_weight              (N_S,)    weight of a foot's task while it is not in contact (1: track `feet`;
+                                     0: no foot task, the leg follows the posture level, as in flight).
+  momentum_weight          ()        weight of the centroidal angular-momentum task (k_G → 0) in the
+                                     COM level of a controller that has one (`momentum=True`), else unused.
 
 The walking planner is a LIPM / divergent-component-of-motion (DCM) planner: with ω = √(g / z_c),
 the DCM ξ = c + ċ/ω obeys ξ̇ = ω (ξ − p) for the ZMP p. Given a piecewise-linear ZMP plan over the
@@ -44,6 +48,8 @@ class Reference:
     feet_acc: jax.Array
     contact: jax.Array
     sense_contact: jax.Array
+    foot_weight: jax.Array
+    momentum_weight: jax.Array
 
     @property
     def n_ticks(self) -> int:
@@ -79,11 +85,15 @@ def standing_geometry(robot: Robot, qpos: np.ndarray | None = None) -> StandingG
     return StandingGeometry(com=com, feet=feet, qpos=np.array(qpos), ground=ground)
 
 
-def _pack(com, com_vel, com_acc, feet, feet_vel, feet_acc, contact, sense=None) -> Reference:
+def _pack(com, com_vel, com_acc, feet, feet_vel, feet_acc, contact, sense=None, foot_weight=None,
+          momentum_weight=None) -> Reference:
     sense = np.zeros_like(contact) if sense is None else sense
+    foot_weight = np.ones_like(contact) if foot_weight is None else foot_weight
+    momentum_weight = np.zeros(len(contact)) if momentum_weight is None else momentum_weight
     f = lambda a: jnp.asarray(np.asarray(a, dtype=np.float64))  # noqa: E731
     return Reference(com=f(com), com_vel=f(com_vel), com_acc=f(com_acc), feet=f(feet), feet_vel=f(feet_vel),
-                     feet_acc=f(feet_acc), contact=f(contact), sense_contact=f(sense))
+                     feet_acc=f(feet_acc), contact=f(contact), sense_contact=f(sense), foot_weight=f(foot_weight),
+                     momentum_weight=f(momentum_weight))
 
 
 def _n_ticks(duration: float, dt: float) -> int:
@@ -306,69 +316,98 @@ def walk(geo: StandingGeometry, dt: float, *, speed: float = 0.5, n_steps: int =
 
 @dataclasses.dataclass(frozen=True)
 class JumpPlan:
-    """Timing of a vertical jump (seconds from the start) and its intended take-off speed."""
+    """Timing of a vertical jump (seconds from the start), its take-off speed and planned COM apex."""
 
     t_crouch: float
     t_push: float
     t_takeoff: float
     t_land_expected: float
     v_takeoff: float
+    apex: float  # planned COM rise above the standing COM height, m
+    z_takeoff: float  # COM height at take-off (and at the expected touch-down), m
 
 
-def jump(geo: StandingGeometry, dt: float, *, apex: float = 0.2, crouch: float = 0.08, t_rest: float = 0.3,
-         t_crouch: float = 0.5, push_height: float = 0.12, t_after: float = 1.2) -> tuple[Reference, JumpPlan]:
-    """A vertical jump: support → flight → landing.
+def jump(geo: StandingGeometry, dt: float, *, apex: float = 0.18, crouch: float = 0.1, t_rest: float = 0.3,
+         t_crouch: float = 0.5, push_height: float | None = None, t_after: float = 1.5,
+         landing_omega: float = 7.0) -> tuple[Reference, JumpPlan]:
+    """A vertical jump: support → flight → landing, the COM rising `apex` m above its standing height.
 
-    Crouch the COM by `crouch` m (min-jerk), then accelerate it upwards at the constant
-    `a = v_to² / (2 · push_height)` over `push_height` m so it leaves with `v_to = √(2 g apex)`; in
-    flight the supports are unloaded (the COM is ballistic; the feet keep their standing offset below
-    it) and from half-way through the expected flight the controller senses contact (a foot at the
-    ground switches its support on); the COM is then brought back to standing height.
+    Crouch the COM by `crouch` m (min-jerk), then accelerate it upwards at a constant `a` over about
+    `push_height` m (default `crouch`: the legs leave the ground in their standing pose, bent, not at
+    full stretch; the push time is rounded to whole control ticks, `a = v_to / T_push`) so it leaves at
+    `z_to` with `v_to = √(2 g (z0 + apex − z_to))`. While the feet are loaded the angular-momentum task is on
+    (`momentum_weight` 1): the body leaves the ground without spin, and in flight, where the centroidal
+    angular momentum is conserved, it stays upright. In flight the supports are unloaded and their foot
+    tasks off (`foot_weight` 0): the legs hold the standing posture under the upright pelvis, feet flat,
+    so they land as they left; from half-way through the expected flight the controller senses contact
+    (a foot at the ground switches its support on, with its full contact task). From the expected
+    touch-down (COM back at `z_to`, moving down at `v_to`) the COM follows a critically damped dip back
+    to standing height (critically damped at ω = `landing_omega`: with `z_to = z0`, `z = z0 − v_to τ e^{−ωτ}`,
+    a dip of `v_to / (e ω)`), so the landing starts at the speed of the fall instead of asking for a
+    step stop.
     """
-    if apex <= 0 or crouch < 0 or push_height <= 0:
-        raise ValueError("apex and push_height must be positive, crouch non-negative")
-    v_to = np.sqrt(2 * GRAVITY * apex)
-    a_push = v_to**2 / (2 * push_height)
-    T_push = v_to / a_push
-    T_flight = 2 * v_to / GRAVITY
+    push_height = crouch if push_height is None else push_height
+    if apex <= 0 or crouch < 0 or push_height <= 0 or landing_omega <= 0:
+        raise ValueError("apex, push_height and landing_omega must be positive, crouch non-negative")
+    z0 = geo.com[2]
+    z_to = z0 - crouch + push_height
+    if not apex > z_to - z0:
+        raise ValueError(f"apex {apex} m must exceed the take-off height above standing ({z_to - z0:.3f} m)")
+    v_to = np.sqrt(2 * GRAVITY * (z0 + apex - z_to))
+    # the push lasts a whole number of control ticks and starts on one: the torque is held over a
+    # tick, so a push that ended inside a tick would go on to its end and overshoot the apex
     t1 = t_rest
-    t2 = t1 + t_crouch
+    k2 = int(round((t1 + t_crouch) / dt))
+    n_push = max(1, int(round(2 * push_height / v_to / dt)))
+    t2, T_push = k2 * dt, n_push * dt
+    # with the push time fixed, the take-off speed that still reaches the apex: the push covers
+    # v T / 2 and the flight v² / (2 g) of the apex + crouch rise
+    h = apex + crouch
+    v_to = GRAVITY * (-0.5 * T_push + np.sqrt(0.25 * T_push**2 + 2 * h / GRAVITY))
+    a_push = v_to / T_push
+    z_to = z0 - crouch + 0.5 * v_to * T_push
     t3 = t2 + T_push
+    T_flight = 2 * v_to / GRAVITY
     t_land = t3 + T_flight
     n = _n_ticks(t3 + t_after, dt)
-    tt = np.arange(n) * dt
-    z0 = geo.com[2]
+    k = np.arange(n)
+    tt = k * dt
     com = np.broadcast_to(geo.com, (n, 3)).copy(); cv = np.zeros((n, 3)); ca = np.zeros((n, 3))
-    s, ds, dds = min_jerk((tt - t1) / t_crouch)
-    sel = tt < t2
+    T_crouch = t2 - t1
+    s, ds, dds = min_jerk((tt - t1) / T_crouch)
+    sel = k < k2
     com[sel, 2] = (z0 - crouch * s)[sel]
-    cv[sel, 2] = (-crouch * ds / t_crouch)[sel]
-    ca[sel, 2] = (-crouch * dds / t_crouch**2)[sel]
-    sel = (tt >= t2) & (tt < t3)
+    cv[sel, 2] = (-crouch * ds / T_crouch)[sel]
+    ca[sel, 2] = (-crouch * dds / T_crouch**2)[sel]
+    k3 = k2 + n_push
+    sel = (k >= k2) & (k < k3)
     tp = tt - t2
     com[sel, 2] = (z0 - crouch + 0.5 * a_push * tp**2)[sel]
     cv[sel, 2] = (a_push * tp)[sel]
     ca[sel, 2] = a_push
-    # after take-off: ballistic prediction, then back to standing height after landing
-    sel = tt >= t3
+    # after take-off: ballistic prediction, then the damped landing dip
     tf = tt - t3
-    z_to = z0 - crouch + push_height
-    ballistic = z_to + v_to * tf - 0.5 * GRAVITY * tf**2
-    flight = sel & (tt < t_land)
-    com[flight, 2] = ballistic[flight]
+    flight = (k >= k3) & (tt < t_land)
+    com[flight, 2] = (z_to + v_to * tf - 0.5 * GRAVITY * tf**2)[flight]
     cv[flight, 2] = (v_to - GRAVITY * tf)[flight]
     ca[flight, 2] = -GRAVITY
     land = tt >= t_land
-    com[land, 2] = z0
+    w, e0, tl = landing_omega, z_to - z0, tt - t_land
+    # critically damped error e(τ) = (e0 + (ω e0 + ė0) τ) e^{−ωτ} from e0 = z_to − z0, ė0 = −v_to
+    decay = np.exp(-w * tl)
+    e = (e0 + (w * e0 - v_to) * tl) * decay
+    de = ((w * e0 - v_to) - w * (e0 + (w * e0 - v_to) * tl)) * decay
+    dde = -w * (w * e0 - v_to) * decay - w * de
+    com[land, 2] = (z0 + e)[land]
+    cv[land, 2] = de[land]
+    ca[land, 2] = dde[land]
     feet, fv, fa = _hold_feet(geo, n)
-    # in flight the feet keep their standing offset below the (ballistic) COM, so the robot lands in
-    # its standing posture; they are world-fixed again from the expected landing on
-    feet[flight, :, 2] += (com[flight, 2] - z0)[:, None]
-    fv[flight, :, 2] = cv[flight, 2][:, None]
-    fa[flight, :, 2] = -GRAVITY
     contact = np.ones((n, len(geo.feet)))
     sense = np.zeros_like(contact)
-    contact[tt >= t3] = 0.0
+    contact[k >= k3] = 0.0
     sense[tt >= t3 + 0.5 * T_flight] = 1.0
-    plan = JumpPlan(t_crouch=t1, t_push=t2, t_takeoff=t3, t_land_expected=t_land, v_takeoff=float(v_to))
-    return _pack(com, cv, ca, feet, fv, fa, contact, sense), plan
+    foot_weight = np.where(k[:, None] >= k3, 0.0, 1.0) * np.ones_like(contact)
+    momentum_weight = (k < k3).astype(float)
+    plan = JumpPlan(t_crouch=t1, t_push=t2, t_takeoff=t3, t_land_expected=t_land, v_takeoff=float(v_to),
+                    apex=float(apex), z_takeoff=float(z_to))
+    return _pack(com, cv, ca, feet, fv, fa, contact, sense, foot_weight, momentum_weight), plan
