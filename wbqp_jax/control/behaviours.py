@@ -292,8 +292,9 @@ def jump_metrics(log: TickLog, plan: refs.JumpPlan, dt: float, *, lane: int = 0,
                  upright_tilt: float = 0.3) -> dict[str, float]:
     """Take-off, flight, apex and landing of one lane of a jump (numpy `TickLog` with a lane axis).
 
-    Take-off is the first tick after the push starts with no loaded foot, touch-down the first
-    later tick with one; `flight_time` is the time between them. `jump_apex` and `com_apex` are the
+    The flight is the longest run of ticks after the push starts with no loaded foot (a one-tick
+    unloading during the push is not a take-off): take-off is its first tick, touch-down the tick
+    after it; `flight_time` is the time between them. `jump_apex` and `com_apex` are the
     highest floating-base and COM heights above their initial values; `tilt_*` the largest base tilt
     from vertical in flight and after touch-down; `landed_upright` is 1 when the robot took off, landed,
     never fell (`survived`), and stayed within `upright_tilt` rad of vertical after touch-down.
@@ -304,10 +305,10 @@ def jump_metrics(log: TickLog, plan: refs.JumpPlan, dt: float, *, lane: int = 0,
     qpos = log.qpos[lane]
     z, zc = qpos[:, 2], log.com[lane, :, 2]
     tilt = base_tilt(qpos)
-    air = (n_c == 0) & (t >= plan.t_push)
-    k_to = int(np.argmax(air)) if air.any() else len(t)
-    down = (n_c > 0) & (np.arange(len(t)) > k_to)
-    k_td = int(np.argmax(down)) if down.any() else len(t)
+    air = np.concatenate([[False], (n_c == 0) & (t >= plan.t_push), [False]]).astype(int)
+    starts, ends = np.nonzero(np.diff(air) == 1)[0], np.nonzero(np.diff(air) == -1)[0]
+    j = int(np.argmax(ends - starts)) if len(starts) else -1
+    k_to, k_td = (int(starts[j]), int(ends[j])) if j >= 0 else (len(t), len(t))
     took_off, landed = k_to < len(t), k_td < len(t)
     out = {"takeoff_time": float(t[k_to]) if took_off else float("nan"),
            "touchdown_time": float(t[k_td]) if landed else float("nan"),
