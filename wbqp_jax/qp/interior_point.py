@@ -259,8 +259,13 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
             return kkt.residuals(d0, xu, yu, zc, zb)
         cD = sc.c * sc.D
         zl, zu, zlb, zub = kkt.split(z, mi_it, n)
-        pr0 = kkt.Products(Px=pr.Px / cD, Ax=pr.Ax / sc.E_eq, Cx=pr.Cx / sc.E_in, ATy=pr.ATy / cD, CTz=pr.CTz / cD)
-        return kkt.residuals(d0, sc.D * x, y * sc.E_eq / sc.c, (zu - zl) * sc.E_in / sc.c, (zub - zlb) / cD, pr0)
+        return kkt.residuals(d0, sc.D * x, y * sc.E_eq / sc.c, (zu - zl) * sc.E_in / sc.c, (zub - zlb) / cD,
+                             unscaled(pr))
+
+    def unscaled(pr):
+        """d0's products of the lifted point from d's products (no elimination: x₀ = D x, …)."""
+        cD = sc.c * sc.D
+        return kkt.Products(Px=pr.Px / cD, Ax=pr.Ax / sc.E_eq, Cx=pr.Cx / sc.E_in, ATy=pr.ATy / cD, CTz=pr.CTz / cD)
 
     def certificates(x, y, z, st):
         """(primal infeasible, dual infeasible) certificates on the step from `st` to (x, y, z)."""
@@ -456,6 +461,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     st = jax.lax.while_loop(cond, body, state)
     x, y, z = lift(st.x, st.y, st.z)
     x = jnp.where(ok_inputs, x, 0.0)
-    sol = kkt.solution_from(d0, x, y, z, st.status, st.k)
+    # the reported residuals reuse the last iterate's products (elementwise unscaled) unless lifted
+    pr = None if elim else jax.tree_util.tree_map(lambda v: jnp.where(ok_inputs, v, 0.0), unscaled(st.pr))
+    sol = kkt.solution_from(d0, x, y, z, st.status, st.k, pr)
     s = jnp.where(bnd0.mask > 0, to_groups0(st.s / g_s), 1.0)
     return sol, s, z

@@ -501,14 +501,15 @@ def solve_equilibrated(M, r, n_pos, refine=3, eps=1e-11, passes=6):
     return S * ys
 
 
-def solution_from(d: Dense, x, y, zk, status, iterations) -> Solution:
+def solution_from(d: Dense, x, y, zk, status, iterations, pr: Products | None = None) -> Solution:
     """Assemble a `Solution` with contract residuals computed from the returned (x, y, z, z_box).
 
     A lane is never `SOLVED` with a non-finite returned value (e.g. an overflow in the final
-    unscaling): such a lane becomes `NUMERICAL_ERROR`, whichever solver produced it.
+    unscaling): such a lane becomes `NUMERICAL_ERROR`, whichever solver produced it. `pr`: the
+    products of (x, y, z) when the solver has them.
     """
     z, z_box = contract_duals(d, zk)
-    r = residuals(d, x, y, z, z_box)
+    r = residuals(d, x, y, z, z_box, pr)
     finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(z))
     finite &= jnp.all(jnp.isfinite(z_box))
     status = jnp.where(finite | (status != Status.SOLVED), status, Status.NUMERICAL_ERROR)
