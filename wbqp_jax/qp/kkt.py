@@ -358,7 +358,12 @@ def converged(r: Residuals, tol, rtol):
 
 
 def chol_factor(M):
-    return jnp.linalg.cholesky(M, symmetrize_input=False)
+    """Lower Cholesky factor of the symmetric M.
+
+    It factors Mᵀ (= M): LAPACK wants a column-major operand, and XLA:CPU builds M row-major, so
+    factoring M itself added a transposing copy of every step matrix (and of P, AᵀA for it).
+    """
+    return jnp.linalg.cholesky(M.T, symmetrize_input=False)
 
 
 def chol_solve(L, r):
