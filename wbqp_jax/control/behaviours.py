@@ -32,7 +32,7 @@ import numpy as np
 from wbqp_jax.control import references as refs
 from wbqp_jax.control.baseline import JointPD
 from wbqp_jax.control.controller import Balance, WholeBodyController, reference_policy
-from wbqp_jax.control.metrics import Outcome, outcome
+from wbqp_jax.control.metrics import Outcome, base_tilt, outcome
 from wbqp_jax.control.sim import Push, TickLog, initial_data, simulate
 from wbqp_jax.robots import Robot
 
@@ -299,8 +299,6 @@ def jump_metrics(log: TickLog, plan: refs.JumpPlan, dt: float, *, lane: int = 0,
     from vertical in flight and after touch-down; `landed_upright` is 1 when the robot took off, landed,
     never fell (`survived`), and stayed within `upright_tilt` rad of vertical after touch-down.
     """
-    from wbqp_jax.control.metrics import base_tilt
-
     n_c, t = log.n_contacts[lane], log.t[lane]
     qpos = log.qpos[lane]
     z, zc = qpos[:, 2], log.com[lane, :, 2]
