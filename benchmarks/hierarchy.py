@@ -199,7 +199,7 @@ def main():
         jax.config.update("jax_enable_x64", True)
     import jax.numpy as jnp
 
-    from wbqp_jax.formulation import Layout, Regularization
+    from wbqp_jax.formulation import Layout
     from wbqp_jax.hierarchy import Formulation, Stack, level_problem, solve_hierarchy
     from wbqp_jax.qp.problem import Status
     from wbqp_jax.qp.solvers import InteriorPoint
@@ -207,13 +207,12 @@ def main():
     dtype = np.float64 if args.dtype == "float64" else np.float32
     robot, tasks, levels = scenario()
     if dtype == np.float64:
-        solver, pin_tol = InteriorPoint(tol=args.tol), max(1e-5, 10 * args.tol)
-        regs = {}
+        solver, pin_tol = InteriorPoint(tol=args.tol, max_iter=50), max(1e-5, 10 * args.tol)
     else:
-        # float32: the float64 regularization (1e-5) is below float32 resolution next to P ~ 1e2 and leaves
-        # the upper levels ill-conditioned; 1e-3 / 1e-2 and a 1e-2 band let levels 0-2 converge on the CPU.
-        solver, pin_tol = InteriorPoint(), 1e-2
-        regs = dict(reg=Regularization(1e-3, 1e-3, 1e-3), reg_final=Regularization(1e-2, 1e-2, 1e-2))
+        # float32: the stack's float32 defaults (`Stack.resolve`: 1e-2 band, 1e-3 / 1e-2 regularization,
+        # δ_min 1e-5), the solver's float32 tolerances
+        solver, pin_tol = InteriorPoint(max_iter=50), None
+    regs = {}
     stack = Stack(levels, solver=solver, pin_tol=pin_tol, **regs)
     inputs = make_inputs(robot, tasks)
     layout = Layout.create(n_j=robot.mj_model.nu, n_s=2, n_p=4, n_f=4)
@@ -258,7 +257,7 @@ def main():
             fallback_fraction=float(np.mean(np.any(np.asarray(sol.fallback).reshape(-1, stack.n_levels), axis=1))),
         )
         if batch == 1:
-            for label, st in (("cold_levels", Stack(levels, solver=solver, pin_tol=pin_tol, warm_start=False, **regs)),
+            for label, st in (("warm_levels", Stack(levels, solver=solver, pin_tol=pin_tol, warm_start=True, **regs)),
                               ("full_formulation", Stack(levels, solver=solver, pin_tol=pin_tol,
                                                          formulation=Formulation.FULL, **regs))):
                 _, t_v, s_v = timed(jax.jit(solve_fn(st)), probs, args.repeats)
@@ -301,7 +300,7 @@ def main():
             )
         print(json.dumps(peers))
 
-    result = dict(hardware=hw, dtype=args.dtype, tol=args.tol, pin_tol=pin_tol, batches=rows, peers=peers)
+    result = dict(hardware=hw, dtype=args.dtype, tol=args.tol, pin_tol=stack.resolve(dtype).pin_tol, batches=rows, peers=peers)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out + ".json", "w") as fh:
         json.dump(result, fh, indent=1)
@@ -329,8 +328,9 @@ def markdown(r) -> str:
     if b1 is not None:
         lines += [
             "",
-            f"Batch 1 work reuse: warm-started levels {b1['solve_ms']:.2f} ms (iterations {b1['iterations_per_level']}) "
-            f"vs cold levels {b1['cold_levels_solve_ms']:.2f} ms (iterations {b1['cold_levels_iterations']}); "
+            f"Batch 1 work reuse: cold levels (the default) {b1['solve_ms']:.2f} ms (iterations "
+            f"{b1['iterations_per_level']}) vs levels warm-started from the previous level "
+            f"{b1['warm_levels_solve_ms']:.2f} ms (iterations {b1['warm_levels_iterations']}); "
             f"full formulation (110 variables) {b1['full_formulation_solve_ms']:.2f} ms "
             f"(iterations {b1['full_formulation_iterations']}, all solved: {b1['full_formulation_solved']}).",
         ]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -84,7 +85,7 @@ def test_contact_states_solve_and_are_physical(cascade, active):
     for k in range(4):
         live = _row_weights(cascade.stack.levels[k], tt, w) > 0
         drift = jnp.abs(s.achieved[k] - s.pinned[k])[live]
-        assert float(jnp.max(drift, initial=0.0)) <= cascade.stack.pin_tol + 1e-8
+        assert float(jnp.max(drift, initial=0.0)) <= cascade.stack.resolve(np.float64).pin_tol + 1e-8
     if active == DOUBLE:
         # standing: the feet carry the weight (54.6 kg) and the contact level is essentially met
         assert 0.9 * 54.6 * 9.81 < float(jnp.sum(s.F_s[:, 5])) < 1.5 * 54.6 * 9.81
@@ -109,7 +110,7 @@ def test_strict_priority_vs_weighted_leak(cascade):
     terms2, tt2, w2 = cascade.problem(LEFT_ONLY, off2)
     a, b = cascade.solve(terms, tt, w), cascade.solve(terms2, tt2, w2)
     assert np.all(np.asarray(a.status) == Status.SOLVED) and np.all(np.asarray(b.status) == Status.SOLVED)
-    eps = cascade.stack.pin_tol
+    eps = cascade.stack.resolve(np.float64).pin_tol
     for k in (0, 1):
         np.testing.assert_allclose(a.pinned[k], b.pinned[k], atol=1e-9)  # higher levels never see the change
         live = _row_weights(cascade.stack.levels[k], tt, w) > 0
@@ -185,6 +186,51 @@ def test_vmapped_mixed_contact_states(cascade):
         _check_physical(cascade, terms, lane, tuple(np.asarray(actives[i])))
 
 
+def _to_f32(tree):
+    return jax.tree_util.tree_map(
+        lambda a: a.astype(jnp.float32) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, tree)
+
+
+def test_float32_cascade_solves_every_lane_near_float64(cascade):
+    """float32 defaults (`Stack.resolve`): on perturbed states in every contact mode all levels SOLVE, in a
+    few iterations (the float64 settings stalled the pinned levels at MAX_ITER in 42 % of GPU lanes), and
+    the torques agree with a float64 solve of the same settings (float32 rounding only)."""
+    rng = np.random.default_rng(3)
+    n = 8
+    qpos = np.tile(np.asarray(cascade.qpos0), (n, 1))
+    qpos[:, 7:] += 0.03 * rng.standard_normal((n, qpos.shape[1] - 7))
+    qvel = 0.1 * rng.standard_normal((n, qpos.shape[1] - 1))
+    actives = np.asarray([DOUBLE, LEFT_ONLY, (0.0, 1.0), DOUBLE] * 2)
+    offsets = {k: 0.3 * rng.standard_normal((n,) + v.shape) for k, v in cascade.offsets.items()}
+    problems = jax.jit(jax.vmap(cascade.inputs))(jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(actives),
+                                                  jax.tree_util.tree_map(jnp.asarray, offsets))
+    s64 = jax.jit(jax.vmap(cascade.solve))(*problems)
+    # float64 with the float32 stack settings: isolates float32 rounding from the settings' own effect
+    # (the wider band and larger regularization move the final torques by up to ~50 % in double support,
+    # where the regularization picks the feet's internal force split)
+    same = dataclasses.replace(cascade.stack.resolve(np.float32), solver=cascade.stack.solver)
+    s64_same = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(same, t, tt, w)))(*problems)
+    s32 = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(cascade.stack, t, tt, w)))(*_to_f32(problems))
+    assert s32.tau.dtype == jnp.float32
+    assert np.all(np.asarray(s32.status) == Status.SOLVED), np.asarray(s32.status)
+    assert not np.any(np.asarray(s32.fallback))
+    assert int(np.max(np.asarray(s32.iterations))) <= 25, np.asarray(s32.iterations)
+    assert np.all(np.asarray(s64.status) == Status.SOLVED) and np.all(np.asarray(s64_same.status) == Status.SOLVED)
+    err = np.max(np.abs(np.asarray(s32.tau, np.float64) - np.asarray(s64_same.tau)), axis=1)
+    scale = 1.0 + np.max(np.abs(np.asarray(s64_same.tau)), axis=1)
+    assert np.all(err <= 0.02 * scale), (err, scale)
+
+
+def test_stack_defaults_resolve_per_dtype():
+    st = Stack((("a",), ("b",)))
+    s64, s32 = st.resolve(np.float64), st.resolve(np.float32)
+    assert (s64.pin_tol, s32.pin_tol) == (1e-5, 1e-2)
+    assert s64.reg.tau == 1e-5 and s32.reg.tau == 1e-3 and s64.reg_final.tau == 1e-4 and s32.reg_final.tau == 1e-2
+    assert s64.solver.delta_min is None and s32.solver.delta_min == 1e-5
+    explicit = Stack((("a",),), pin_tol=3e-3, solver=InteriorPoint(delta_min=1e-4)).resolve(np.float32)
+    assert explicit.pin_tol == 3e-3 and explicit.solver.delta_min == 1e-4  # set fields are kept
+
+
 def test_new_targets_do_not_retrace(cascade):
     count = {"n": 0}
 
@@ -215,7 +261,7 @@ def test_failed_level_falls_back_without_nan(cascade):
     assert np.all(np.isfinite(np.asarray(s.tau)))
     assert float(s.dynamics_residual) < 1e-8
     live = _row_weights(cascade.stack.levels[1], tt, w) > 0
-    assert float(jnp.max(jnp.abs(s.achieved[1] - good.pinned[1])[live])) <= cascade.stack.pin_tol + 1e-8
+    assert float(jnp.max(jnp.abs(s.achieved[1] - good.pinned[1])[live])) <= cascade.stack.resolve(np.float64).pin_tol + 1e-8
 
     # NaN in the level-0 task: every level still solves the remaining ones; level 0 is flagged
     bad_contact = {**tt, "contact_left": tt["contact_left"].replace(J=tt["contact_left"].J.at[0, 0].set(jnp.nan))}
@@ -241,7 +287,7 @@ def test_iteration_cap_is_reported(cascade):
     assert np.all(status != Status.SOLVED)
     accepted = ~fb
     assert np.all(status[accepted] == Status.MAX_ITER)
-    assert np.all(np.asarray(s.primal_residual)[accepted] <= capped.pin_tol)
+    assert np.all(np.asarray(s.primal_residual)[accepted] <= capped.resolve(np.float64).pin_tol)
     # accepted MAX_ITER points satisfy the (row-scaled) constraints to pin_tol, not to solver tolerance
     assert np.all(np.isfinite(np.asarray(s.tau))) and float(s.dynamics_residual) < 1e-3
 

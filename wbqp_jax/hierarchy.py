@@ -25,8 +25,12 @@ and its implicit derivative are defined); the last level adds `Stack.reg_final` 
 
 Work reuse. All K level QPs are built with identical shapes (every task row of the stack appears in every
 level: as objective rows with weight 0 outside its level, as pin rows released with ±inf bounds until its
-level is solved; the last level's rows are never pinned and get no pin rows), so the levels run in one `lax.scan` (one compiled solver, not K) and each level is warm
-started from the previous level's primal-dual solution (`Stack.warm_start`).
+level is solved; the last level's rows are never pinned and get no pin rows), so the levels run in one
+`lax.scan` (one compiled solver, not K). Each level can be warm started from the previous level's
+primal-dual solution (`Stack.warm_start`); that is off by default because it did not pay (`Stack.resolve`).
+
+Precision. `Stack`'s `None` defaults (pin band, regularization, the interior point's δ floor) resolve per
+dtype when the stack is solved (`Stack.resolve`): float32 needs a wider band and more regularization.
 
 Scaling. Each level QP is handed to the solver row-equilibrated (`formulation.scale_rows`: every row of
 `A` and `C` divided by its infinity norm) and in scaled variables `x̃ = x / D` (`formulation.scale_variables`,
@@ -104,26 +108,31 @@ class Stack:
     Attributes:
       levels: K ≥ 1 levels, highest priority first; every name appears once.
       pin_tol: ε, the half-width of the band that pins higher levels' achieved accelerations (task units).
-        Must exceed the solver's primal tolerance (1e-8 float64, 1e-4 float32 by default).
-      reg: regularization added at every level.
-      reg_final: added at the last level only (makes the final solution unique).
-      solver: `InteriorPoint(...)` or `ADMM(...)` settings for every level.
+        Must exceed the solver's primal tolerance. `None`: 1e-5 in float64, 1e-2 in float32.
+      reg: regularization added at every level. `None`: 1e-5 (float64), 1e-3 (float32).
+      reg_final: added at the last level only (makes the final solution unique). `None`: 1e-4 / 1e-2.
+      solver: `InteriorPoint(...)` or `ADMM(...)` settings for every level. In float32 an `InteriorPoint`
+        whose `delta_min` is unset gets 1e-5 (see `resolve`).
       formulation: `Formulation.REDUCED` (default) or `Formulation.FULL`.
       pinning: `Pinning.BAND` (default) or `Pinning.EQUALITY`.
-      warm_start: warm start level k from level k−1's solution.
+      warm_start: warm start level k from level k−1's solution (off by default: see `resolve`).
       task_tol: a level whose weighted RMS task error exceeds this is reported as not `met`.
       diff: how each level solve is differentiated (`Implicit()` default, or `Relaxed(mu)`).
+
+    `None` fields take dtype-dependent values when the stack is solved (`Stack.resolve(dtype)` shows them):
+    float64 resolution (1e-16) lets the pins and the regularization be tight, float32 (6e-8 relative, P
+    ~ 1e2 on the humanoid's levels) does not.
     """
 
     levels: tuple[tuple[Any, ...], ...]
-    pin_tol: float = 1e-5
-    reg: Regularization = Regularization(tau=1e-5, qdd=1e-5, lam=1e-5)
-    reg_final: Regularization = Regularization(tau=1e-4, qdd=1e-4, lam=1e-4)
+    pin_tol: float | None = None
+    reg: Regularization | None = None
+    reg_final: Regularization | None = None
     # WBC levels converge in ≤ 16 iterations; a cap of 50 bounds what a failing lane costs the batch
     solver: InteriorPoint | ADMM = InteriorPoint(max_iter=50)
     formulation: Formulation = Formulation.REDUCED
     pinning: Pinning = Pinning.BAND
-    warm_start: bool = True
+    warm_start: bool = False
     task_tol: float = 1e-2
     diff: Implicit | Relaxed | None = None
 
@@ -136,12 +145,46 @@ class Stack:
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ValueError(f"Stack: task names must be unique, repeated: {dup}")
-        if not self.pin_tol >= 0.0:
-            raise ValueError(f"Stack.pin_tol must be >= 0, got {self.pin_tol}")
-        if self.pinning is Pinning.BAND and self.pin_tol == 0.0:
-            raise ValueError("Stack: Pinning.BAND needs pin_tol > 0 (use Pinning.EQUALITY for exact pins)")
+        if self.pin_tol is not None:
+            if not self.pin_tol >= 0.0:
+                raise ValueError(f"Stack.pin_tol must be >= 0, got {self.pin_tol}")
+            if self.pinning is Pinning.BAND and self.pin_tol == 0.0:
+                raise ValueError("Stack: Pinning.BAND needs pin_tol > 0 (use Pinning.EQUALITY for exact pins)")
+        for field in ("reg", "reg_final"):
+            if getattr(self, field) is not None and not isinstance(getattr(self, field), Regularization):
+                raise TypeError(f"Stack.{field} must be a Regularization(tau, qdd, lam) or None, got "
+                                f"{getattr(self, field)!r}")
         if not isinstance(self.solver, (InteriorPoint, ADMM)):
             raise TypeError(f"Stack.solver must be InteriorPoint(...) or ADMM(...), got {self.solver!r}")
+
+    def resolve(self, dtype) -> "Stack":
+        """This stack with every `None` field set for `dtype` (what `solve_hierarchy` actually runs).
+
+        float64: pin_tol 1e-5, reg 1e-5, reg_final 1e-4, the solver as given.
+        float32: pin_tol 1e-2, reg 1e-3, reg_final 1e-2, and `InteriorPoint.delta_min` 1e-5 unless set.
+        Why (H100 and CPU runs, benchmarks/RESULTS.md): with the float64 values, or with the solver's
+        generic float32 floor δ_min = 1e-3, the pinned lower levels of the humanoid's 4-level stack stalled
+        at MAX_ITER in 42 % of float32 lanes (complementarity stuck: the δ-regularized step cannot drive
+        the slacks of active pins to zero); the level QPs here are row- and variable-scaled, so δ_min =
+        1e-5 is safe and every lane solved in 5 / 5 / 7 / 9 iterations (mean). Warm starts are off by
+        default for the same reason: a level's problem differs from the previous level's, and starting
+        from its solution (duals of other objective rows, slacks at other pins) cost iterations in float64
+        (7, 7, 13, 20 warm vs 7, 8, 14, 15 cold) and stalled level 1 in 17 % of float32 lanes.
+        """
+        is64 = np.dtype(dtype) == np.float64
+        solver = self.solver
+        if not is64 and isinstance(solver, InteriorPoint) and solver.delta_min is None:
+            solver = dataclasses.replace(solver, delta_min=1e-5)
+        reg64, regf64 = Regularization(tau=1e-5, qdd=1e-5, lam=1e-5), Regularization(tau=1e-4, qdd=1e-4, lam=1e-4)
+        reg32, regf32 = Regularization(tau=1e-3, qdd=1e-3, lam=1e-3), Regularization(tau=1e-2, qdd=1e-2, lam=1e-2)
+        pick = lambda v, a, b: v if v is not None else (a if is64 else b)  # noqa: E731
+        return dataclasses.replace(
+            self,
+            pin_tol=pick(self.pin_tol, 1e-5, 1e-2),
+            reg=pick(self.reg, reg64, reg32),
+            reg_final=pick(self.reg_final, regf64, regf32),
+            solver=solver,
+        )
 
     @property
     def names(self) -> list[str]:
@@ -360,6 +403,7 @@ def solve_hierarchy(
       and `weights`, including the paths through the pinned `b*` of higher levels.
     """
     p = _prepare(stack, terms, tasks, weights, layout)
+    stack = p.stack
     layout, J, b, w, rterms, dtype, D = p.layout, p.J, p.b, p.w, p.rterms, p.dtype, p.D
     K, M = stack.n_levels, J.shape[0]
     build, level_rows, reg_arr = p.build, p.level_rows, p.reg_arr
@@ -408,6 +452,7 @@ def solve_hierarchy(
 
 @dataclasses.dataclass(frozen=True)
 class _Prepared:
+    stack: Stack  # resolved for the problem's dtype (`Stack.resolve`)
     layout: Layout
     J: jax.Array
     b: jax.Array
@@ -428,6 +473,7 @@ def _prepare(stack, terms, tasks, weights, layout) -> _Prepared:
     layout = Layout.from_terms(terms) if layout is None else layout
     J, b, w, row_level, sizes = _gather(stack, tasks, weights, layout.n_v)
     dtype = jnp.result_type(terms.H, J)
+    stack = stack.resolve(dtype)
     K = stack.n_levels
     # Non-finite task rows would poison every level (all rows appear in every level's QP with weight 0
     # outside their own): zero them and flag their level instead.
@@ -457,7 +503,8 @@ def _prepare(stack, terms, tasks, weights, layout) -> _Prepared:
     def build(rows, pinned, b_star, reg_w):
         return scale_rows(scale_variables(build_x(rows, pinned, b_star, reg_w), D))
 
-    return _Prepared(layout, J, b, w, row_level, sizes, rterms, dtype, level_rows, reg_arr, level_bad, D, build_x, build)
+    return _Prepared(stack, layout, J, b, w, row_level, sizes, rterms, dtype, level_rows, reg_arr, level_bad, D,
+                     build_x, build)
 
 
 def _variable_scale(stack: Stack, layout: Layout, terms: Any, dtype) -> jax.Array:
@@ -495,6 +542,7 @@ def level_problem(
     given the achieved accelerations `pinned[c] = b*_c` of the higher levels c < k (e.g.
     `HierarchySolution.pinned[:k]`). For independent re-solves (tests, CPU reference solvers)."""
     p = _prepare(stack, terms, tasks, weights, layout)
+    stack = p.stack
     if not 0 <= k < stack.n_levels or len(pinned) < k:
         raise ValueError(f"level_problem: need 0 <= k < {stack.n_levels} and b* of the {k} higher levels")
     M = p.J.shape[0]
@@ -558,6 +606,7 @@ def solve_weighted(
     `HierarchySolution` whose per-level fields all report the single solve.
     """
     p = _prepare(stack, terms, tasks, weights, layout)
+    stack = p.stack
     layout, J, b, w, row_level, sizes, rterms, dtype = p.layout, p.J, p.b, p.w, p.row_level, p.sizes, p.rterms, p.dtype
     K = stack.n_levels
     omega = jnp.asarray([100.0 ** (K - 1 - k) for k in range(K)] if level_weights is None else level_weights, dtype)

@@ -203,7 +203,7 @@ class WholeBodyController:
 
     @staticmethod
     def create(robot: Robot, *, gains: Gains | None = None, solver=None, torso_body: str = "torso",
-               pelvis_body: str | None = None, q_stand: np.ndarray | None = None, pin_tol: float = 1e-5,
+               pelvis_body: str | None = None, q_stand: np.ndarray | None = None, pin_tol: float | None = None,
                levels: tuple[tuple[str, ...], ...] | None = None,
                balance: Balance | None = None, momentum: bool = False) -> "WholeBodyController":
         """The default stack (module docstring) on `robot`. `levels` may regroup the task names;
