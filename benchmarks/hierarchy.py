@@ -257,7 +257,8 @@ def main():
             fallback_fraction=float(np.mean(np.any(np.asarray(sol.fallback).reshape(-1, stack.n_levels), axis=1))),
         )
         if batch == 1:
-            for label, st in (("warm_levels", Stack(levels, solver=solver, pin_tol=pin_tol, warm_start=True, **regs)),
+            alt = not stack.resolve(dtype).warm_start  # the other level start than the default's
+        for label, st in (("alt_start", Stack(levels, solver=solver, pin_tol=pin_tol, warm_start=alt, **regs)),
                               ("full_formulation", Stack(levels, solver=solver, pin_tol=pin_tol,
                                                          formulation=Formulation.FULL, **regs))):
                 _, t_v, s_v = timed(jax.jit(solve_fn(st)), probs, args.repeats)
@@ -300,7 +301,8 @@ def main():
             )
         print(json.dumps(peers))
 
-    result = dict(hardware=hw, dtype=args.dtype, tol=args.tol, pin_tol=stack.resolve(dtype).pin_tol, batches=rows, peers=peers)
+    result = dict(hardware=hw, dtype=args.dtype, tol=args.tol, pin_tol=stack.resolve(dtype).pin_tol,
+                  warm_start=stack.resolve(dtype).warm_start, batches=rows, peers=peers)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out + ".json", "w") as fh:
         json.dump(result, fh, indent=1)
@@ -328,9 +330,9 @@ def markdown(r) -> str:
     if b1 is not None:
         lines += [
             "",
-            f"Batch 1 work reuse: cold levels (the default) {b1['solve_ms']:.2f} ms (iterations "
-            f"{b1['iterations_per_level']}) vs levels warm-started from the previous level "
-            f"{b1['warm_levels_solve_ms']:.2f} ms (iterations {b1['warm_levels_iterations']}); "
+            f"Batch 1 work reuse: the default level start ({'warm' if r['warm_start'] else 'cold'}) "
+            f"{b1['solve_ms']:.2f} ms (iterations {b1['iterations_per_level']}) vs the other "
+            f"{b1['alt_start_solve_ms']:.2f} ms (iterations {b1['alt_start_iterations']}); "
             f"full formulation (110 variables) {b1['full_formulation_solve_ms']:.2f} ms "
             f"(iterations {b1['full_formulation_iterations']}, all solved: {b1['full_formulation_solved']}).",
         ]

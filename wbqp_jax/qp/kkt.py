@@ -358,12 +358,13 @@ def converged(r: Residuals, tol, rtol):
 
 
 def chol_factor(M):
-    """Lower Cholesky factor of the symmetric M.
+    """Lower Cholesky factor of the symmetric M (from its lower triangle).
 
-    It factors Mᵀ (= M): LAPACK wants a column-major operand, and XLA:CPU builds M row-major, so
-    factoring M itself added a transposing copy of every step matrix (and of P, AᵀA for it).
+    Factoring Mᵀ instead saves XLA:CPU a transposing copy (5-10 % of the batch-1 interior point), but it
+    reads the other triangle, and that round-off alone made the closed-loop walk (tests/test_control.py)
+    fall: the walk is marginal to rounding, so this stays as it was until the walk has more margin.
     """
-    return jnp.linalg.cholesky(M.T, symmetrize_input=False)
+    return jnp.linalg.cholesky(M, symmetrize_input=False)
 
 
 def chol_solve(L, r):
