@@ -44,6 +44,9 @@ def parse():
     ap.add_argument("--batches", type=int, nargs="+", default=[1, 8, 64, 512, 1024, 4096, 8192])
     ap.add_argument("--dtype", choices=["float32", "float64"], default="float64")
     ap.add_argument("--tol", type=float, default=1e-6, help="absolute solver tolerance (float64)")
+    ap.add_argument("--max-iter", type=int, default=50,
+                    help="solver iteration cap per level (the controller's float32 default is 20, "
+                         "`control.controller.default_solver`)")
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--peer-problems", type=int, default=20, help="states whose cascade each CPU peer solves")
     ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp"])
@@ -207,11 +210,11 @@ def main():
     dtype = np.float64 if args.dtype == "float64" else np.float32
     robot, tasks, levels = scenario()
     if dtype == np.float64:
-        solver, pin_tol = InteriorPoint(tol=args.tol, max_iter=50), max(1e-5, 10 * args.tol)
+        solver, pin_tol = InteriorPoint(tol=args.tol, max_iter=args.max_iter), max(1e-5, 10 * args.tol)
     else:
         # float32: the stack's float32 defaults (`Stack.resolve`: 1e-2 band, 1e-3 / 1e-2 regularization,
         # δ_min 1e-5), the solver's float32 tolerances
-        solver, pin_tol = InteriorPoint(max_iter=50), None
+        solver, pin_tol = InteriorPoint(max_iter=args.max_iter), None
     regs = {}
     stack = Stack(levels, solver=solver, pin_tol=pin_tol, **regs)
     inputs = make_inputs(robot, tasks)
@@ -253,6 +256,8 @@ def main():
             batch=batch, compile_inputs_s=c_in, compile_solve_s=c_solve, compile_tick_s=c_tick,
             inputs_ms=t_in, solve_ms=t_solve, tick_ms=t_tick, solve_us_per_lane=1e3 * t_solve / batch,
             iterations_per_level=iters.mean(axis=0).round(2).tolist(),
+            # under vmap every lane runs until the slowest lane of its level stops: this is what costs
+            iterations_max_per_level=iters.max(axis=0).tolist(),
             solved_fraction=float(np.mean(np.all(status == Status.SOLVED, axis=1))),
             fallback_fraction=float(np.mean(np.any(np.asarray(sol.fallback).reshape(-1, stack.n_levels), axis=1))),
         )
@@ -301,7 +306,7 @@ def main():
             )
         print(json.dumps(peers))
 
-    result = dict(hardware=hw, dtype=args.dtype, tol=args.tol, pin_tol=stack.resolve(dtype).pin_tol,
+    result = dict(hardware=hw, dtype=args.dtype, tol=args.tol, pin_tol=stack.resolve(dtype).pin_tol, max_iter=args.max_iter,
                   warm_start=stack.resolve(dtype).warm_start, batches=rows, peers=peers)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out + ".json", "w") as fh:
@@ -315,16 +320,17 @@ def markdown(r) -> str:
     hw = r["hardware"]
     lines = [
         f"Hardware: {hw['device']} ({hw['platform']}; CPU {hw['cpu']}, {hw['cores']} cores), jax {hw['jax']}, "
-        f"{r['dtype']}, tol {r['tol']}, pin_tol {r['pin_tol']}",
+        f"{r['dtype']}, tol {r['tol']}, pin_tol {r['pin_tol']}, max_iter {r.get('max_iter')}",
         "",
-        "| batch | compile solve (s) | compile tick (s) | inputs (ms) | cascade solve (ms) | tick (ms) | µs / lane | iterations / level | all SOLVED |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| batch | compile solve (s) | compile tick (s) | inputs (ms) | cascade solve (ms) | tick (ms) | µs / lane | iterations / level (mean; max) | all SOLVED | fallback |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for b in r["batches"]:
         lines.append(
             f"| {b['batch']} | {b['compile_solve_s']:.1f} | {b['compile_tick_s']:.1f} | {b['inputs_ms']:.2f} | "
             f"{b['solve_ms']:.2f} | {b['tick_ms']:.2f} | {b['solve_us_per_lane']:.1f} | "
-            f"{b['iterations_per_level']} | {100 * b['solved_fraction']:.0f} % |"
+            f"{b['iterations_per_level']}; {b.get('iterations_max_per_level')} | {100 * b['solved_fraction']:.1f} % | "
+            f"{100 * b['fallback_fraction']:.1f} % |"
         )
     b1 = next((b for b in r["batches"] if b["batch"] == 1), None)
     if b1 is not None:

@@ -179,3 +179,17 @@ def test_qp_beats_joint_pd_at_25Ns_sideways():
     _sane(qp)
     assert qp.outcome.survived.all(), f"QP fell: lanes {np.nonzero(~qp.outcome.survived)[0]}"
     assert not pd.outcome.survived.any(), "the joint-PD baseline survived: the comparison no longer holds"
+
+
+def test_default_solver_follows_the_model_precision():
+    """float64 keeps the validated 1e-6 / 50 iterations; float32 takes the solver's float32 tolerances
+    and a 20-iteration cap (a 1e-6 tolerance is below float32 round-off: lanes stall at the cap and,
+    under vmap, every lane waits for them)."""
+    from wbqp_jax.control.controller import WholeBodyController, default_solver
+    from wbqp_jax.qp.solvers import _default_tol
+
+    s64, s32 = default_solver(np.float64), default_solver(np.float32)
+    assert (s64.tol, s64.max_iter) == (1e-6, 50)
+    assert s32.max_iter == 20 and _default_tol(np.float32, s32.tol, s32.rtol) == (1e-4, 1e-5)
+    robot = humanoid()
+    assert WholeBodyController.create(robot).stack.solver == default_solver(robot.m.body_mass.dtype)

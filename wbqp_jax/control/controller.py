@@ -185,6 +185,23 @@ class StepInfo:
     qdd: jax.Array
 
 
+def default_solver(dtype) -> InteriorPoint:
+    """The controller's level solver for `dtype`.
+
+    float64: `InteriorPoint(tol=1e-6, max_iter=50)`, what every closed-loop behaviour was validated with.
+    float32: the solver's float32 tolerances (1e-4 absolute + 1e-5 relative) and at most 20 iterations.
+    Why (CPU, float32, 16 pushed lanes × 150 ticks, benchmarks/RESULTS.md): with tol 1e-6, below the
+    round-off of these levels, and 50 iterations, 24 % of COM-level solves of pushed lanes ran to the cap;
+    under `vmap` every lane then waits for the slowest, so the cascade ran 76 iterations per tick where
+    the mean lane needed 41. At the cap the iterate is still used when its primal residual is within the
+    pin band (`solve_hierarchy`'s fallback rule); a 20-iteration cap kept the same survival (15 of 16),
+    torque-limit violation 0.018 vs 0.022 N·m, QP-failure rate 4.0 vs 3.1 %, at 42 iterations per tick.
+    """
+    if np.dtype(dtype) == np.float64:
+        return InteriorPoint(tol=1e-6, max_iter=50)
+    return InteriorPoint(max_iter=20)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class WholeBodyController:
     """Static structure of the controller: robot, task specs, the priority stack, gains.
@@ -216,7 +233,8 @@ class WholeBodyController:
         """The default stack (module docstring) on `robot`. `levels` may regroup the task names;
         `balance` switches on capture-point feedback of the horizontal COM rows (`Balance`);
         `momentum` adds the centroidal angular-momentum task `angular_momentum` (to the COM level
-        unless `levels` places it)."""
+        unless `levels` places it). `solver=None` takes `default_solver` for the precision of
+        `robot.m` (float64 or float32)."""
         mm = robot.mj_model
         if robot.N_S > len(FOOT_NAMES):
             raise ValueError(f"at most {len(FOOT_NAMES)} supports are supported, robot has {robot.N_S}")
@@ -234,7 +252,7 @@ class WholeBodyController:
         if placed != momentum:
             raise ValueError(f"levels must name 'angular_momentum' exactly when momentum=True; got momentum={momentum}, "
                              f"levels={levels}")
-        solver = solver or InteriorPoint(tol=1e-6, max_iter=50)
+        solver = solver or default_solver(robot.m.body_mass.dtype)  # the MJX model's precision
         stack = Stack(levels=levels, solver=solver, pin_tol=pin_tol)
         q_stand = robot.keyframe_qpos() if q_stand is None else np.asarray(q_stand, float)
         from wbqp_jax.control.references import standing_geometry
