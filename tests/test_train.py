@@ -89,6 +89,21 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
     assert meta["env_id"] == "wbqp/HumanoidBalancePD-v0"
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(params))
 
+    # --resume continues from the checkpoint: the counts go on and the Adam step count too
+    from train.jax_ppo import load_checkpoint
+
+    args = ["--env", "wbqp/HumanoidBalancePD-v0", "--num-envs", "2", "--rollout-length", "4", "--epochs", "1",
+            "--minibatches", "1", "--iterations", "2", "--episode-length", "6", "--checkpoint-every", "0"]
+    main(args + ["--resume", str(tmp_path / "params.pkl"), "--out", str(tmp_path / "more")])
+    more = json.loads((tmp_path / "more" / "summary.json").read_text())
+    assert more["totals_including_resumed"]["env_steps"] == (3 + 2) * 2 * 4
+    _, opt0, _ = load_checkpoint(tmp_path / "params.pkl")
+    _, opt1, _ = load_checkpoint(tmp_path / "more" / "params.pkl")
+    assert int(opt0.count) == 3 and int(opt1.count) == 5  # one minibatch per iteration
+    with pytest.raises(ValueError, match="trained on"):
+        main(["--env", "wbqp/HumanoidBalance-v0", "--iterations", "1", "--resume", str(tmp_path / "params.pkl"),
+              "--out", str(tmp_path / "bad")])
+
 
 def test_evaluate_summary_bins_success_by_impulse():
     from train.evaluate import EvalConfig, summarize

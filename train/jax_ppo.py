@@ -3,6 +3,7 @@ as the SB3 path (`envs.core.HumanoidEnv` with same-step autoreset), data-paralle
 
     python -m train.jax_ppo --env wbqp/HumanoidBalance-v0 --num-envs 4096 --rollout-length 16 \
         --iterations 200 --time-budget 540 --float32 --out runs/jax
+    python -m train.jax_ppo ... --resume runs/jax/params.pkl --out runs/jax2     (continue that run)
 
 One iteration (`train_iteration`, one jitted program):
 
@@ -287,15 +288,48 @@ def deterministic_policy(params: dict[str, Any]):
     return lambda obs: np.asarray(f(jnp.asarray(obs)), dtype=np.float32)
 
 
-def save_params(params: Any, path: Path, meta: dict) -> None:
+def save_params(params: Any, path: Path, meta: dict, opt: AdamState | None = None) -> None:
+    """Pickle the parameters (host arrays), `meta` and, for `--resume`, the Adam state."""
+    blob = {"params": jax.device_get(params), "meta": meta}
+    if opt is not None:
+        blob["opt"] = jax.device_get(opt)
     with open(path, "wb") as f:
-        pickle.dump({"params": jax.device_get(params), "meta": meta}, f)
+        pickle.dump(blob, f)
 
 
 def load_params(path: str | Path) -> tuple[Any, dict]:
+    params, _, meta = load_checkpoint(path)
+    return params, meta
+
+
+def load_checkpoint(path: str | Path) -> tuple[Any, AdamState | None, dict]:
+    """`(params, Adam state or None, meta)` of a `params.pkl` (the Adam state is absent in old files)."""
     with open(path, "rb") as f:
         blob = pickle.load(f)
-    return jax.tree.map(jnp.asarray, blob["params"]), blob["meta"]
+    opt = blob.get("opt")
+    return (jax.tree.map(jnp.asarray, blob["params"]), None if opt is None else jax.tree.map(jnp.asarray, opt),
+            blob["meta"])
+
+
+def _check_env(meta: dict, env_id: str, path) -> None:
+    if meta.get("env_id") != env_id:
+        raise ValueError(f"{path} was trained on {meta.get('env_id')!r}, this run is {env_id!r}: pass --env "
+                         f"{meta.get('env_id')} or start without --resume")
+
+
+def resume_state(ts: TrainState, path: str | Path, env_id: str) -> tuple[TrainState, dict]:
+    """`ts` with the policy, value function and Adam state of checkpoint `path` (fresh env states and key).
+
+    The checkpoint must come from the same env and network sizes; else a ValueError says what differs."""
+    params, opt, meta = load_checkpoint(path)
+    _check_env(meta, env_id, path)
+    shapes = lambda t: jax.tree.map(jnp.shape, t)  # noqa: E731
+    if jax.tree.structure(params) != jax.tree.structure(ts.params) or shapes(params) != shapes(ts.params):
+        raise ValueError(f"{path}: network shapes {shapes(params)} differ from this run's {shapes(ts.params)} "
+                         "(same env, --hidden sizes and observation/action layout needed)")
+    cast = lambda new, old: jax.tree.map(lambda a, b: jnp.asarray(a, b.dtype), new, old)  # noqa: E731
+    opt = adam_init(params) if opt is None else opt
+    return ts.replace(params=cast(params, ts.params), opt=cast(opt, ts.opt)), meta
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -317,12 +351,18 @@ def main(argv: list[str] | None = None) -> None:
                          "run killed at an outer time limit keeps its latest policy")
     ap.add_argument("--no-randomize-start", dest="randomize_start", action="store_false",
                     help="start every env at step 0 (default: a random step of the first episode)")
+    ap.add_argument("--resume", default=None, metavar="PARAMS_PKL",
+                    help="continue from this checkpoint's policy, value function and Adam state (env states "
+                         "start afresh); env steps and wall-clock count on from its summary")
     ap.add_argument("--float32", action="store_true")
     ap.add_argument("--out", required=True, help="output folder")
     a = ap.parse_args(argv)
 
     from train._runtime import configure_jax
 
+    if a.resume is not None:  # before any compile: a wrong checkpoint fails in a second
+        with open(a.resume, "rb") as f:  # plain pickle (numpy leaves): JAX is not configured yet
+            _check_env(pickle.load(f)["meta"], a.env, a.resume)
     configure_jax(float32=a.float32)
     from envs.factory import make_env, replicated_robot
     from train.ppo import env_config, hardware
@@ -337,6 +377,10 @@ def main(argv: list[str] | None = None) -> None:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     ts = init(jax.random.PRNGKey(a.seed))
+    prior = {"env_steps": 0, "train_wall_s": 0.0, "iterations": 0}
+    if a.resume is not None:
+        ts, prev = resume_state(ts, a.resume, a.env)
+        prior = prev.get("totals", prior)
     jax.block_until_ready(ts)
     t_init = time.perf_counter() - t0
     t0 = time.perf_counter()
@@ -351,12 +395,16 @@ def main(argv: list[str] | None = None) -> None:
 
     def checkpoint() -> dict:
         wall = time.perf_counter() - t_train
-        save_params(ts.params, out / "params.pkl", meta)
+        totals = {"env_steps": prior["env_steps"] + done_iters * steps_per_iter,
+                  "train_wall_s": prior["train_wall_s"] + t_compile + wall,
+                  "iterations": prior["iterations"] + done_iters}
+        save_params(ts.params, out / "params.pkl", {**meta, "totals": totals}, ts.opt)
         summary = {
             "env_id": a.env, "config": dataclasses.asdict(cfg), "devices": n_dev, "float32": a.float32,
             "init_s": t_init, "first_iteration_s (compile+run)": t_compile, "iterations": done_iters,
             "env_steps": done_iters * steps_per_iter, "train_wall_s_after_first": wall,
             "steps_per_s_after_first": (done_iters - 1) * steps_per_iter / wall if wall > 0 else None,
+            "resumed_from": a.resume, "totals_including_resumed": totals,
             "hardware": hardware(),
         }
         (out / "summary.json").write_text(json.dumps(summary, indent=2))
@@ -372,7 +420,8 @@ def main(argv: list[str] | None = None) -> None:
         dt = time.perf_counter() - t_it
         done_iters += 1
         row = {k: float(v) for k, v in m.items()}
-        row.update(iteration=it, env_steps=(it + 1) * steps_per_iter, iter_s=dt,
+        row.update(iteration=it, env_steps=(it + 1) * steps_per_iter,
+                   total_env_steps=prior["env_steps"] + (it + 1) * steps_per_iter, iter_s=dt,
                    steps_per_s=steps_per_iter / dt, wall_s=time.perf_counter() - t_train)
         log.write(json.dumps(row) + "\n")
         log.flush()
