@@ -190,12 +190,14 @@ def default_solver(dtype) -> InteriorPoint:
 
     float64: `InteriorPoint(tol=1e-6, max_iter=50)`, what every closed-loop behaviour was validated with.
     float32: the solver's float32 tolerances (1e-4 absolute + 1e-5 relative) and at most 20 iterations.
-    Why (CPU, float32, 16 pushed lanes × 150 ticks, benchmarks/RESULTS.md): with tol 1e-6, below the
-    round-off of these levels, and 50 iterations, 24 % of COM-level solves of pushed lanes ran to the cap;
-    under `vmap` every lane then waits for the slowest, so the cascade ran 76 iterations per tick where
-    the mean lane needed 41. At the cap the iterate is still used when its primal residual is within the
-    pin band (`solve_hierarchy`'s fallback rule); a 20-iteration cap kept the same survival (15 of 16),
-    torque-limit violation 0.018 vs 0.022 N·m, QP-failure rate 4.0 vs 3.1 %, at 42 iterations per tick.
+    Why (CPU, float32, 16 pushed lanes × 150 ticks, benchmarks/RESULTS.md "Float32 controller"): with
+    tol 1e-6, below the round-off of these levels, and 50 iterations, 24 % of the COM-level solves ran to
+    the cap; under `vmap` every lane waits for the slowest, so the cascade ran 86 iterations per tick
+    (slowest lane per level) where the mean lane needed 44. The float32 tolerances alone: 76 vs 41 (the
+    stalled lanes sit at the float32 floor, residuals ~1e-4, and still do at 300 iterations). At the cap
+    the iterate is still used when its primal residual is within the pin band (`solve_hierarchy`'s
+    fallback rule); the 20-iteration cap kept the same survival (15 of 16 lanes), torque-limit violation
+    0.018 vs 0.022 N·m, QP-failure rate 4.0 vs 3.1 %, at 42 iterations per tick.
     """
     if np.dtype(dtype) == np.float64:
         return InteriorPoint(tol=1e-6, max_iter=50)
