@@ -227,7 +227,7 @@ def test_stack_defaults_resolve_per_dtype():
     assert (s64.pin_tol, s32.pin_tol) == (1e-5, 1e-2)
     assert s64.reg.tau == 1e-5 and s32.reg.tau == 1e-3 and s64.reg_final.tau == 1e-4 and s32.reg_final.tau == 1e-2
     assert s64.solver.delta_min is None and s32.solver.delta_min == 1e-5
-    assert s64.warm_start and not s32.warm_start
+    assert not s64.warm_start and not s32.warm_start  # off by default (Stack.resolve docstring)
     explicit = Stack((("a",),), pin_tol=3e-3, solver=InteriorPoint(delta_min=1e-4)).resolve(np.float32)
     assert explicit.pin_tol == 3e-3 and explicit.solver.delta_min == 1e-4  # set fields are kept
 

@@ -27,7 +27,7 @@ Work reuse. All K level QPs are built with identical shapes (every task row of t
 level: as objective rows with weight 0 outside its level, as pin rows released with ±inf bounds until its
 level is solved; the last level's rows are never pinned and get no pin rows), so the levels run in one
 `lax.scan` (one compiled solver, not K). Each level can be warm started from the previous level's
-primal-dual solution (`Stack.warm_start`: on by default in float64, off in float32, see `Stack.resolve`).
+primal-dual solution (`Stack.warm_start`, off by default: measured slower on the humanoid, see `Stack.resolve`).
 
 Precision. `Stack`'s `None` defaults (pin band, regularization, the interior point's δ floor) resolve per
 dtype when the stack is solved (`Stack.resolve`): float32 needs a wider band and more regularization.
@@ -115,7 +115,7 @@ class Stack:
         whose `delta_min` is unset gets 1e-5 (see `resolve`).
       formulation: `Formulation.REDUCED` (default) or `Formulation.FULL`.
       pinning: `Pinning.BAND` (default) or `Pinning.EQUALITY`.
-      warm_start: warm start level k from level k−1's solution. `None`: on in float64, off in float32.
+      warm_start: warm start level k from level k−1's solution (default off, see `resolve`).
       task_tol: a level whose weighted RMS task error exceeds this is reported as not `met`.
       diff: how each level solve is differentiated (`Implicit()` default, or `Relaxed(mu)`).
 
@@ -132,7 +132,7 @@ class Stack:
     solver: InteriorPoint | ADMM = InteriorPoint(max_iter=50)
     formulation: Formulation = Formulation.REDUCED
     pinning: Pinning = Pinning.BAND
-    warm_start: bool | None = None
+    warm_start: bool = False
     task_tol: float = 1e-2
     diff: Implicit | Relaxed | None = None
 
@@ -160,18 +160,18 @@ class Stack:
     def resolve(self, dtype) -> "Stack":
         """This stack with every `None` field set for `dtype` (what `solve_hierarchy` actually runs).
 
-        float64: pin_tol 1e-5, reg 1e-5, reg_final 1e-4, warm starts on, the solver as given.
-        float32: pin_tol 1e-2, reg 1e-3, reg_final 1e-2, warm starts off, and `InteriorPoint.delta_min`
-        1e-5 unless set.
+        float64: pin_tol 1e-5, reg 1e-5, reg_final 1e-4, the solver as given.
+        float32: pin_tol 1e-2, reg 1e-3, reg_final 1e-2, and `InteriorPoint.delta_min` 1e-5 unless set.
         Why (H100 and CPU runs, benchmarks/RESULTS.md): with the float64 values, or with the solver's
         generic float32 floor δ_min = 1e-3, the pinned lower levels of the humanoid's 4-level stack stalled
         at MAX_ITER in 42 % of float32 lanes (complementarity stuck: the δ-regularized step cannot drive
         the slacks of active pins to zero); the level QPs here are row- and variable-scaled, so δ_min =
-        1e-5 is safe and every lane solved in 5 / 5 / 7 / 9 iterations (mean). A warm start from the
-        previous level (duals of other objective rows, slacks at other pins) stalled level 1 in 17 % of
-        float32 lanes; in float64 it is neutral (7, 7, 13, 20 iterations warm vs 7, 8, 14, 15 cold) and
-        stays on, because the closed-loop behaviours were validated with it (the walk is marginal to
-        round-off).
+        1e-5 is safe and every lane solved in 5 / 5 / 7 / 9 iterations (mean). Warm starts (`warm_start`,
+        off by default in both precisions): a start from the previous level (duals of other objective
+        rows, slacks at other pins) stalled level 1 in 17 % of float32 lanes; in float64 it costs the
+        last level most (benchmark states: 7, 7, 13, 20 iterations warm vs 7, 8, 14, 15 cold; the
+        closed-loop push sweep, 16 lanes × 150 ticks: 36.6 vs 26.7 iterations per tick, 8.5 vs 1.2 % of
+        last-level solves at the cap, QP failures 2.6 vs 0.6 %, benchmarks/RESULTS.md).
         """
         is64 = np.dtype(dtype) == np.float64
         solver = self.solver
@@ -186,7 +186,6 @@ class Stack:
             reg=pick(self.reg, reg64, reg32),
             reg_final=pick(self.reg_final, regf64, regf32),
             solver=solver,
-            warm_start=pick(self.warm_start, True, False),
         )
 
     @property
