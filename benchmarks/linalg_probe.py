@@ -61,15 +61,33 @@ def ops(jax, jnp, m_rows):
     def matvec(K, r, M):
         return jnp.matmul(K, r, precision=hi)
 
+    # The same products written as elementwise multiply + reduction: XLA fuses these into one
+    # bandwidth-bound kernel instead of a (batched) BLAS call; they show what the library calls cost.
+    def matvec_fused(K, r, M):
+        return jnp.sum(K * r[None, :], axis=-1)
+
+    def gram_fused(K, r, M):
+        return jnp.sum((M * r[:m_rows, None])[:, :, None] * M[:, None, :], axis=0)
+
+    def inv_then_matvecs(K, r, M):                   # solve by an explicit inverse factor: L⁻¹ once, 2 products
+        L = jnp.linalg.cholesky(K, symmetrize_input=False)
+        Li = jax.scipy.linalg.solve_triangular(L, jnp.eye(K.shape[0], dtype=K.dtype), lower=True)
+        y = jnp.sum(Li * r[None, :], axis=-1)
+        return jnp.sum(Li * y[:, None], axis=0)
+
     flops = {
         "cholesky": lambda n: n ** 3 / 3,
         "cholesky+solve": lambda n: n ** 3 / 3 + 4 * n ** 2,
         "2 triangular solves": lambda n: 2 * n ** 2,
         "gram MᵀDM": lambda n: 2 * m_rows * n ** 2,
         "matvec": lambda n: 2 * n ** 2,
+        "matvec (mul+sum)": lambda n: 2 * n ** 2,
+        "gram (mul+sum)": lambda n: 2 * m_rows * n ** 2,
+        "cholesky+L⁻¹+2 matvecs": lambda n: n ** 3 / 3 + n ** 3 / 3 + 4 * n ** 2,
     }
     fns = {"cholesky": chol, "cholesky+solve": chol_solve, "2 triangular solves": trsv_pair,
-           "gram MᵀDM": gram, "matvec": matvec}
+           "gram MᵀDM": gram, "matvec": matvec,
+           "matvec (mul+sum)": matvec_fused, "gram (mul+sum)": gram_fused, "cholesky+L⁻¹+2 matvecs": inv_then_matvecs}
     return fns, flops
 
 

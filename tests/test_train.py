@@ -80,9 +80,10 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
 
     main(["--env", "wbqp/HumanoidBalancePD-v0", "--num-envs", "2", "--rollout-length", "4", "--epochs", "1",
           "--minibatches", "1", "--iterations", "3", "--episode-length", "6", "--checkpoint-every", "0",
-          "--out", str(tmp_path)])
+          "--push-impulse", "5", "10", "--out", str(tmp_path)])
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["iterations"] == 3 and summary["env_steps"] == 3 * 2 * 4
+    assert summary["push_impulse"] == [5.0, 10.0]
     rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [1, 2]
     params, meta = load_params(tmp_path / "params.pkl")
@@ -93,7 +94,8 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
     from train.jax_ppo import load_checkpoint
 
     args = ["--env", "wbqp/HumanoidBalancePD-v0", "--num-envs", "2", "--rollout-length", "4", "--epochs", "1",
-            "--minibatches", "1", "--iterations", "2", "--episode-length", "6", "--checkpoint-every", "0"]
+            "--minibatches", "1", "--iterations", "2", "--episode-length", "6", "--checkpoint-every", "0",
+            "--push-impulse", "5", "10"]
     main(args + ["--resume", str(tmp_path / "params.pkl"), "--out", str(tmp_path / "more")])
     more = json.loads((tmp_path / "more" / "summary.json").read_text())
     assert more["totals_including_resumed"]["env_steps"] == (3 + 2) * 2 * 4
@@ -115,3 +117,17 @@ def test_evaluate_summary_bins_success_by_impulse():
     assert s["episodes_by_bin"] == [2, 1, 3]
     assert s["success_by_bin"] == [1.0, 0.0, pytest.approx(1 / 3)]
     assert s["success_rate"] == pytest.approx(0.5)
+
+
+def test_env_config_overrides_push_range_and_rejects_bad_ones():
+    from train.ppo import env_config
+
+    cfg = env_config("wbqp/HumanoidBalance-v0", 50, (15.0, 60.0))
+    assert cfg.push.impulse == (15.0, 60.0) and cfg.episode_length == 50
+    assert cfg.push.first_push == env_config("wbqp/HumanoidBalance-v0").push.first_push  # only the range moves
+    with pytest.raises(ValueError, match="0 <= lo <= hi"):
+        env_config("wbqp/HumanoidBalance-v0", push_impulse=(30.0, 10.0))
+    with pytest.raises(ValueError, match="has no pushes"):
+        env_config("wbqp/HumanoidWalk-v0", push_impulse=(0.0, 10.0))
+    with pytest.raises(ValueError, match="unknown env id"):
+        env_config("wbqp/Nope-v0")

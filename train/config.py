@@ -39,6 +39,8 @@ class TrainConfig:
     """Env steps (all envs together) between checkpoints."""
     episode_length: int | None = None
     """Override the registered config's episode length (policy steps), e.g. for quick runs."""
+    push_impulse: tuple[float, float] | None = None
+    """Override the registered config's push-impulse range (N·s), e.g. to train on harder pushes."""
     env: EnvConfig | None = None
     """Use this env config instead of the registered one of `env_id` (tests, custom sweeps)."""
     ppo: SB3PPOConfig = SB3PPOConfig()

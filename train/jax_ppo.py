@@ -344,6 +344,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--iterations", type=int, default=100)
     ap.add_argument("--time-budget", type=float, default=None, help="stop after this many seconds of training")
     ap.add_argument("--episode-length", type=int, default=None)
+    ap.add_argument("--push-impulse", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="train on pushes uniform in [LO, HI] N·s instead of the env's range")
     ap.add_argument("--devices", type=int, default=1, help="shard over this many devices (0: all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--checkpoint-every", type=float, default=60.0,
@@ -371,7 +373,8 @@ def main(argv: list[str] | None = None) -> None:
                        minibatches=a.minibatches, learning_rate=a.learning_rate, randomize_start=a.randomize_start)
     n_dev = len(jax.devices()) if a.devices == 0 else a.devices
     mesh = Mesh(np.asarray(jax.devices()[:n_dev]), ("data",)) if n_dev > 1 else None
-    env = make_env(env_config(a.env, a.episode_length), replicated_robot(mesh) if mesh is not None else None)
+    ecfg = env_config(a.env, a.episode_length, a.push_impulse)
+    env = make_env(ecfg, replicated_robot(mesh) if mesh is not None else None)
     init, iteration = make_train(env, cfg, mesh)
     out = Path(a.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -391,7 +394,7 @@ def main(argv: list[str] | None = None) -> None:
     log = open(out / "metrics.jsonl", "w")
     t_train = time.perf_counter()
     done_iters = 1
-    meta = {"env_id": a.env, "config": dataclasses.asdict(cfg)}
+    meta = {"env_id": a.env, "config": dataclasses.asdict(cfg), "push_impulse": list(ecfg.push.impulse)}
 
     def checkpoint() -> dict:
         wall = time.perf_counter() - t_train
@@ -400,7 +403,8 @@ def main(argv: list[str] | None = None) -> None:
                   "iterations": prior["iterations"] + done_iters}
         save_params(ts.params, out / "params.pkl", {**meta, "totals": totals}, ts.opt)
         summary = {
-            "env_id": a.env, "config": dataclasses.asdict(cfg), "devices": n_dev, "float32": a.float32,
+            "env_id": a.env, "config": dataclasses.asdict(cfg), "push_impulse": list(ecfg.push.impulse),
+            "devices": n_dev, "float32": a.float32,
             "init_s": t_init, "first_iteration_s (compile+run)": t_compile, "iterations": done_iters,
             "env_steps": done_iters * steps_per_iter, "train_wall_s_after_first": wall,
             "steps_per_s_after_first": (done_iters - 1) * steps_per_iter / wall if wall > 0 else None,

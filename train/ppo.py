@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import platform
 import re
@@ -25,12 +26,23 @@ from train._runtime import configure_jax
 from train.config import SB3PPOConfig, TrainConfig
 
 
-def env_config(env_id: str, episode_length: int | None = None) -> envs.EnvConfig:
-    """The registered config of `env_id` (optionally with another episode length)."""
+def env_config(env_id: str, episode_length: int | None = None,
+               push_impulse: tuple[float, float] | None = None) -> envs.EnvConfig:
+    """The registered config of `env_id`, optionally with another episode length or push-impulse range
+    (N·s, uniform in [lo, hi]: e.g. train on the pushes the scripted targets fail)."""
     if env_id not in envs.ENV_CONFIGS:
         raise ValueError(f"unknown env id {env_id!r}; registered: {sorted(envs.ENV_CONFIGS)}")
     cfg = envs.ENV_CONFIGS[env_id]
-    return cfg if episode_length is None else dataclasses.replace(cfg, episode_length=int(episode_length))
+    if episode_length is not None:
+        cfg = dataclasses.replace(cfg, episode_length=int(episode_length))
+    if push_impulse is not None:
+        lo, hi = (float(v) for v in push_impulse)
+        if not (0.0 <= lo <= hi and math.isfinite(hi)):
+            raise ValueError(f"push impulse range must be finite with 0 <= lo <= hi, got {push_impulse}")
+        if not cfg.push.enabled:
+            raise ValueError(f"{env_id} has no pushes; a push-impulse range needs a balance env")
+        cfg = dataclasses.replace(cfg, push=dataclasses.replace(cfg.push, impulse=(lo, hi)))
+    return cfg
 
 
 def _jsonable(obj):
@@ -81,7 +93,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> P
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "train_config.json").write_text(json.dumps(_jsonable(cfg), indent=2))
-    ecfg = cfg.env if cfg.env is not None else env_config(cfg.env_id, cfg.episode_length)
+    ecfg = cfg.env if cfg.env is not None else env_config(cfg.env_id, cfg.episode_length, cfg.push_impulse)
     raw = JaxVecEnv(cfg.num_envs, ecfg, seed=cfg.seed)
     venv = VecMonitor(raw, filename=str(out / "monitor.csv"))
     p: SB3PPOConfig = cfg.ppo
@@ -153,6 +165,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default=d.out_dir, help="output folder (logs, checkpoints, model)")
     ap.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every)
     ap.add_argument("--episode-length", type=int, default=None, help="override the env's episode length")
+    ap.add_argument("--push-impulse", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="train on pushes uniform in [LO, HI] N·s instead of the env's range")
     ap.add_argument("--n-steps", type=int, default=d.ppo.n_steps, help="rollout length per env")
     ap.add_argument("--batch-size", type=int, default=d.ppo.batch_size)
     ap.add_argument("--n-epochs", type=int, default=d.ppo.n_epochs)
@@ -165,7 +179,8 @@ def main(argv: list[str] | None = None) -> None:
     ppo = dataclasses.replace(d.ppo, n_steps=a.n_steps, batch_size=a.batch_size, n_epochs=a.n_epochs,
                               learning_rate=a.learning_rate)
     cfg = TrainConfig(env_id=a.env, timesteps=a.timesteps, num_envs=a.num_envs, seed=a.seed, out_dir=a.out,
-                      checkpoint_every=a.checkpoint_every, episode_length=a.episode_length, ppo=ppo)
+                      checkpoint_every=a.checkpoint_every, episode_length=a.episode_length,
+                      push_impulse=tuple(a.push_impulse) if a.push_impulse else None, ppo=ppo)
     path = train(cfg, resume=a.resume, progress=not a.no_progress)
     print(f"saved {path}")
 
