@@ -291,10 +291,20 @@ def deterministic_policy(params: dict[str, Any]):
 def save_params(params: Any, path: Path, meta: dict, opt: AdamState | None = None) -> None:
     """Pickle the parameters (host arrays), `meta` and, for `--resume`, the Adam state."""
     blob = {"params": jax.device_get(params), "meta": meta}
-    if opt is not None:
-        blob["opt"] = jax.device_get(opt)
+    if opt is not None:  # plain containers only: a class pickles by module, and `python -m` makes it __main__
+        blob["opt"] = {"m": jax.device_get(opt.m), "v": jax.device_get(opt.v), "count": np.asarray(opt.count)}
     with open(path, "wb") as f:
         pickle.dump(blob, f)
+
+
+class _Unpickler(pickle.Unpickler):
+    """Reads checkpoints written before the Adam state was a plain dict (its class pickled as
+    `__main__.AdamState` when training ran as `python -m train.jax_ppo`)."""
+
+    def find_class(self, module, name):
+        if name == "AdamState":
+            return AdamState
+        return super().find_class(module, name)
 
 
 def load_params(path: str | Path) -> tuple[Any, dict]:
@@ -305,8 +315,10 @@ def load_params(path: str | Path) -> tuple[Any, dict]:
 def load_checkpoint(path: str | Path) -> tuple[Any, AdamState | None, dict]:
     """`(params, Adam state or None, meta)` of a `params.pkl` (the Adam state is absent in old files)."""
     with open(path, "rb") as f:
-        blob = pickle.load(f)
+        blob = _Unpickler(f).load()
     opt = blob.get("opt")
+    if isinstance(opt, dict):
+        opt = AdamState(**opt)
     return (jax.tree.map(jnp.asarray, blob["params"]), None if opt is None else jax.tree.map(jnp.asarray, opt),
             blob["meta"])
 
@@ -363,8 +375,8 @@ def main(argv: list[str] | None = None) -> None:
     from train._runtime import configure_jax
 
     if a.resume is not None:  # before any compile: a wrong checkpoint fails in a second
-        with open(a.resume, "rb") as f:  # plain pickle (numpy leaves): JAX is not configured yet
-            _check_env(pickle.load(f)["meta"], a.env, a.resume)
+        with open(a.resume, "rb") as f:  # numpy leaves: JAX is not configured yet
+            _check_env(_Unpickler(f).load()["meta"], a.env, a.resume)
     configure_jax(float32=a.float32)
     from envs.factory import make_env, replicated_robot
     from train.ppo import env_config, hardware
