@@ -200,6 +200,25 @@ def test_bad_lanes_do_not_poison_batch():
     assert np.all(np.isfinite(np.asarray(sols.x)[status == Status.SOLVED]))
 
 
+@pytest.mark.parametrize("solver", ["ipm", "admm"])
+def test_traced_impossible_bounds_are_primal_infeasible(solver):
+    """Concrete crossed bounds raise at the API edge; traced ones (inside jit/vmap) get a status, lane by lane."""
+    from wbqp_jax.qp import ADMM
+
+    cfg = InteriorPoint() if solver == "ipm" else ADMM()
+    inf = np.inf
+    lb = np.array([[-1.0, -1.0], [1.0, -1.0], [inf, -1.0], [-1.0, -1.0], [-1.0, -1.0]])
+    ub = np.array([[1.0, 1.0], [0.0, 1.0], [inf, 1.0], [1.0, 1.0], [1.0, -inf]])
+    l = np.array([[-inf], [-inf], [-inf], [2.0], [-inf]])
+    u = np.array([[inf], [inf], [inf], [1.0], [inf]])
+    qp = QP(P=np.broadcast_to(np.eye(2), (5, 2, 2)), q=np.tile([2.0, -2.0], (5, 1)),
+            C=np.ones((5, 1, 2)), l=l, u=u, lb=lb, ub=ub)
+    sols = jax.jit(jax.vmap(lambda p: solve_qp(p, cfg)))(jax.tree_util.tree_map(jnp.asarray, qp))
+    assert list(np.asarray(sols.status)) == [Status.SOLVED] + [Status.PRIMAL_INFEASIBLE] * 4
+    assert np.all(np.isfinite(np.asarray(sols.x)))
+    np.testing.assert_allclose(sols.x[0], [-1.0, 1.0], atol=1e-5)  # the good lane: both bounds active
+
+
 def test_max_iter_status():
     qp, _ = planted(np.random.default_rng(17), 20, 5, 8)
     sol = jax.jit(lambda qp: solve_qp(qp, InteriorPoint(max_iter=2)))(qp)

@@ -131,3 +131,51 @@ def test_env_config_overrides_push_range_and_rejects_bad_ones():
         env_config("wbqp/HumanoidWalk-v0", push_impulse=(0.0, 10.0))
     with pytest.raises(ValueError, match="unknown env id"):
         env_config("wbqp/Nope-v0")
+
+
+def test_paired_comparison_counts_discordant_episodes_and_exact_mcnemar_p():
+    import math
+
+    from train.evaluate import paired_comparison
+
+    a = np.array([1, 1, 1, 1, 1, 0, 0, 1], bool)
+    b = np.array([1, 0, 0, 0, 0, 0, 1, 1], bool)
+    c = paired_comparison(a, b)
+    assert (c["only_policy"], c["only_baseline"], c["episodes"]) == (4, 1, 8)
+    assert c["mcnemar_p"] == pytest.approx(2 * (1 + 5) / 32)  # 2 P(X <= 1), X ~ Bin(5, 1/2)
+    assert c["success_difference"] == pytest.approx(3 / 8)
+    assert paired_comparison(a, a)["mcnemar_p"] == 1.0  # no discordant pair: no evidence of a difference
+    assert paired_comparison(np.ones(12, bool), np.zeros(12, bool))["mcnemar_p"] == pytest.approx(2 / 2**12)
+    assert math.isclose(paired_comparison(b, a)["mcnemar_p"], c["mcnemar_p"])  # symmetric
+    with pytest.raises(ValueError, match="same episodes"):
+        paired_comparison(a, b[:4])
+
+
+def test_evaluate_cli_writes_paired_report(tmp_path):
+    from train.evaluate import main
+
+    main(["--model", "scripted", "--baseline", "scripted", "--env", "wbqp/HumanoidBalancePD-v0", "--episodes", "2",
+          "--episode-length", "4", "--impulse-max", "5", "--bins", "2", "--out", str(tmp_path)])
+    report = json.loads((tmp_path / "eval.json").read_text())
+    assert list(report["policies"]) == ["scripted", "scripted#2"]  # one spec twice: two entries, not one
+    same = report["paired_vs_first"]["scripted#2"]  # the same policy on the same seeded episodes: no discordance
+    assert (same["only_policy"], same["only_baseline"], same["mcnemar_p"]) == (0, 0, 1.0)
+    assert len(report["policies"]["scripted"]["episodes"]["success"]) == 2
+    assert (tmp_path / "push_success.png").stat().st_size > 0
+
+
+def test_curves_plot_resumed_runs_and_reject_empty_files(tmp_path):
+    from train.curves import load_metrics, plot_curves
+
+    for name, start in (("a", 0), ("b", 3)):
+        rows = [{"mean_reward": 1.0 + i, "falls": i, "episodes_done": 4, "qp_failure_rate": 0.1, "log_std": -1.0,
+                 "env_steps": 10 * (i + 1), "total_env_steps": 10 * (start + i + 1)} for i in range(3)]
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    cols = load_metrics(tmp_path / "b" / "metrics.jsonl")
+    assert cols["total_env_steps"].tolist() == [40, 50, 60] and cols["fall_fraction"].tolist() == [0, 0.25, 0.5]
+    out = plot_curves([tmp_path / "a" / "metrics.jsonl", tmp_path / "b" / "metrics.jsonl"], tmp_path / "c.png")
+    assert out.stat().st_size > 0
+    (tmp_path / "empty.jsonl").write_text("")
+    with pytest.raises(ValueError, match="no metrics rows"):
+        load_metrics(tmp_path / "empty.jsonl")

@@ -10,7 +10,8 @@ has not fallen after `--episode-length` policy steps. Success rates are binned b
 `scripted` means the zero action: over the QP layer that is exactly the closed-loop controller's
 scripted standing targets; over joint PD, the standing pose.
 
-Writes `eval.json` (per-policy metrics and the per-episode table), `push_success.png`, and with
+Writes `eval.json` (per-policy metrics, the per-episode table and, under `paired_vs_first`, each baseline
+against `--model` on the same episodes: discordant pairs and the exact McNemar p-value), `push_success.png`, and with
 `--video` an MP4 of lane 0 under the first policy.
 """
 
@@ -19,6 +20,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 from pathlib import Path
 from typing import Callable
@@ -130,6 +132,20 @@ def summarize(result: dict, cfg: EvalConfig) -> dict:
     }
 
 
+def paired_comparison(success: np.ndarray, baseline_success: np.ndarray) -> dict:
+    """Paired test of two policies on the same episodes: the discordant pairs and the exact two-sided
+    McNemar p-value (binomial test of `only_policy` against `only_baseline` at 1/2), the test that fits
+    paired pass/fail outcomes; the concordant episodes carry no information about the difference."""
+    a, b = np.asarray(success, bool), np.asarray(baseline_success, bool)
+    if a.shape != b.shape:
+        raise ValueError(f"paired comparison needs the same episodes, got {a.shape} and {b.shape}")
+    only_a, only_b = int(np.sum(a & ~b)), int(np.sum(b & ~a))
+    n, k = only_a + only_b, min(only_a, only_b)
+    p = min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n) if n else 1.0
+    return {"episodes": int(a.size), "only_policy": only_a, "only_baseline": only_b,
+            "success_difference": float(a.mean() - b.mean()), "mcnemar_p": p}
+
+
 def write_video(qpos: list, path: Path, policy_dt: float, robot) -> None:
     import imageio.v2 as imageio
 
@@ -192,6 +208,7 @@ def main(argv: list[str] | None = None) -> None:
     summaries = {}
     for i, spec in enumerate([a.model] + a.baseline):
         name = "scripted" if spec == "scripted" else f"{Path(spec).parent.name}/{Path(spec).stem}"
+        name = name if name not in summaries else f"{name}#{i + 1}"  # two specs of one name stay apart
         res = run_episodes(cfg, load_policy(spec, core.action_size), record_lane0=(i == 0 and a.video))
         lane0 = res.pop("lane0_qpos")
         summaries[name] = summarize(res, cfg)
@@ -201,6 +218,15 @@ def main(argv: list[str] | None = None) -> None:
         (out / "eval.json").write_text(json.dumps(report, indent=2))  # after every policy: nothing is lost
         if i == 0:
             video = (lane0, res["policy_dt"])
+    first = next(iter(report["policies"].values()))["episodes"]["success"]
+    report["paired_vs_first"] = {}
+    for name, rec in list(report["policies"].items())[1:]:
+        c = paired_comparison(first, rec["episodes"]["success"])
+        report["paired_vs_first"][name] = c
+        print(f"{list(report['policies'])[0]} vs {name}: succeeds alone on {c['only_policy']} episodes, fails alone "
+              f"on {c['only_baseline']} (of {c['episodes']}); exact McNemar p = {c['mcnemar_p']:.2g}")
+    if report["paired_vs_first"]:
+        (out / "eval.json").write_text(json.dumps(report, indent=2))
     plot(summaries, cfg, out / "push_success.png")
     print(f"wrote {out / 'eval.json'}")
     if a.video:  # last: an EGL teardown crash (seen once on the CPU VM) cannot cost the metrics

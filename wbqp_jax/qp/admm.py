@@ -17,7 +17,8 @@ Iterations run in blocks of `check_every` that share one Cholesky factor; after 
 termination test, OSQP's infeasibility certificates on (δx, δy) over the block, and (if
 `adaptive_rho`) the ρ update ρ ← ρ √(r̂_prim / r̂_dual) (OSQP §5.2, scaled residuals) run, kept only when it
 changes ρ by more than `RHO_ADAPT_TOL` (OSQP's `adaptive_rho_tolerance`), and the next block refactors.
-Crossed bounds (l > u or lb > ub, only possible for traced inputs) are PRIMAL_INFEASIBLE up front.
+Bounds that can never be met (l > u, lb > ub, a lower bound of +inf; only possible for traced inputs) are
+PRIMAL_INFEASIBLE up front.
 Converged lanes are frozen by the per-lane `while_loop` predicate under `vmap`.
 """
 
@@ -55,9 +56,9 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
     is64 = np.dtype(dtype) == np.float64
     eps_inf = cfg.infeasibility_tol if is64 else max(cfg.infeasibility_tol, 1e-4)
     ok_inputs = kkt.finite_inputs(d)
-    # Crossed bounds (only reachable traced; concrete ones raise in validation): the projection onto
-    # [lo, hi] is undefined and OSQP's certificate cannot prove a single crossed row infeasible.
-    crossed = jnp.any(d.l > d.u) | jnp.any(d.lb > d.ub)
+    # Crossed or infinite-the-wrong-way bounds: the projection onto [lo, hi] is undefined and OSQP's
+    # certificate cannot prove a single crossed row infeasible.
+    crossed = kkt.impossible_bounds(d)
     d = kkt.sanitize(d)
     ds, sc = kkt.ruiz(d)
     n, me, mi = d.n, d.m_eq, d.m_in

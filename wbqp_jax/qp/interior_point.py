@@ -187,6 +187,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     prm = _params(cfg, dtype)
     tol, rtol, floor = prm.tol, prm.rtol, prm.floor
     ok_inputs = kkt.finite_inputs(d)
+    impossible = kkt.impossible_bounds(d)  # crossed bounds: no iteration can prove them (see kkt)
     d0 = kkt.sanitize(d)                   # original units: residuals, status, certificates
     bnd0 = kkt.bounds(d0)
     n0, me0, mi0 = d0.n, d0.m_eq, d0.m_in
@@ -395,10 +396,11 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     pr0 = prods(x0, y0, z0)
     r0 = contract(x0, y0, z0, pr0)
     conv0 = kkt.converged(r0, tol, rtol)
-    status0 = jnp.where(ok_inputs, jnp.where(conv0, Status.SOLVED, Status.MAX_ITER), Status.NUMERICAL_ERROR)
+    status0 = jnp.select([~ok_inputs, impossible, conv0],
+                         [Status.NUMERICAL_ERROR, Status.PRIMAL_INFEASIBLE, Status.SOLVED], Status.MAX_ITER)
     state = IPState(
         x=x0, y=y0, s=s0, z=z0, rho=rho0, delta=delta0, k=jnp.zeros((), jnp.int32),
-        status=status0.astype(jnp.int32), done=(~ok_inputs) | conv0, pr=pr0,
+        status=status0.astype(jnp.int32), done=(~ok_inputs) | impossible | conv0, pr=pr0,
     )
 
     def cond(st):

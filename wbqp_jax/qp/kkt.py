@@ -197,6 +197,15 @@ def finite_inputs(d: Dense) -> jax.Array:
     return jnp.all(jnp.isfinite(jnp.concatenate(coef + bnds)))
 
 
+def impossible_bounds(d: Dense) -> jax.Array:
+    """True when some bound can never be met: crossed (l > u, lb > ub) or a lower bound of +inf / upper
+    bound of −inf. Only reachable for traced inputs (concrete ones raise in validation); both solvers
+    report PRIMAL_INFEASIBLE up front, since their iterations treat infinite bounds as absent."""
+    lo = jnp.concatenate([d.l, d.lb])
+    hi = jnp.concatenate([d.u, d.ub])
+    return jnp.any(lo > hi) | jnp.any(lo == jnp.inf) | jnp.any(hi == -jnp.inf)
+
+
 def sanitize(d: Dense) -> Dense:
     """Replace NaN/inf coefficients by 0 and NaN bounds by 'no bound', so a bad lane cannot poison the loop."""
     def clean(v):
