@@ -147,6 +147,8 @@ def test_paired_comparison_counts_discordant_episodes_and_exact_mcnemar_p():
     assert paired_comparison(a, a)["mcnemar_p"] == 1.0  # no discordant pair: no evidence of a difference
     assert paired_comparison(np.ones(12, bool), np.zeros(12, bool))["mcnemar_p"] == pytest.approx(2 / 2**12)
     assert math.isclose(paired_comparison(b, a)["mcnemar_p"], c["mcnemar_p"])  # symmetric
+    big = paired_comparison(np.arange(3000) % 2 == 0, np.arange(3000) % 2 == 1)  # 3000 discordant pairs, tied
+    assert 0.9 < big["mcnemar_p"] <= 1.0
     with pytest.raises(ValueError, match="same episodes"):
         paired_comparison(a, b[:4])
 

@@ -141,7 +141,7 @@ def paired_comparison(success: np.ndarray, baseline_success: np.ndarray) -> dict
         raise ValueError(f"paired comparison needs the same episodes, got {a.shape} and {b.shape}")
     only_a, only_b = int(np.sum(a & ~b)), int(np.sum(b & ~a))
     n, k = only_a + only_b, min(only_a, only_b)
-    p = min(1.0, 2.0 * sum(math.comb(n, i) for i in range(k + 1)) / 2.0 ** n) if n else 1.0
+    p = min(1.0, 2 * sum(math.comb(n, i) for i in range(k + 1)) / 2 ** n)  # exact integers: no overflow at large n
     return {"episodes": int(a.size), "only_policy": only_a, "only_baseline": only_b,
             "success_difference": float(a.mean() - b.mean()), "mcnemar_p": p}
 
