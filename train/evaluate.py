@@ -40,7 +40,9 @@ Policy = Callable[[np.ndarray], np.ndarray]
 class EvalConfig:
     env_id: str = "wbqp/HumanoidBalance-v0"
     episodes: int = 32
-    episode_length: int = 150
+    episode_length: int = 300
+    """Policy steps (3 s at 100 Hz): long enough after the 0.5 s push that a delayed fall counts as a fall
+    (at 150 steps the scripted falls came at 1.04–1.5 s, and a policy that only delays them looked better)."""
     push_time: float = 0.5
     push_duration: float = 0.1
     impulse_max: float = 60.0
