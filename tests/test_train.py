@@ -83,7 +83,7 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
           "--push-impulse", "5", "10", "--out", str(tmp_path)])
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["iterations"] == 3 and summary["env_steps"] == 3 * 2 * 4
-    assert summary["push_impulse"] == [5.0, 10.0]
+    assert summary["push"]["impulse"] == [5.0, 10.0]
     rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [1, 2]
     params, meta = load_params(tmp_path / "params.pkl")
@@ -125,8 +125,13 @@ def test_env_config_overrides_push_range_and_rejects_bad_ones():
     cfg = env_config("wbqp/HumanoidBalance-v0", 50, (15.0, 60.0))
     assert cfg.push.impulse == (15.0, 60.0) and cfg.episode_length == 50
     assert cfg.push.first_push == env_config("wbqp/HumanoidBalance-v0").push.first_push  # only the range moves
+    once = env_config("wbqp/HumanoidBalance-v0", push_first=(0.5, 1.0), push_interval=(1e6, 1e6))
+    assert once.push.first_push == (0.5, 1.0) and once.push.interval == (1e6, 1e6)
+    assert once.push.impulse == env_config("wbqp/HumanoidBalance-v0").push.impulse
     with pytest.raises(ValueError, match="0 <= lo <= hi"):
         env_config("wbqp/HumanoidBalance-v0", push_impulse=(30.0, 10.0))
+    with pytest.raises(ValueError, match="interval must be > 0"):
+        env_config("wbqp/HumanoidBalance-v0", push_interval=(0.0, 1.0))
     with pytest.raises(ValueError, match="has no pushes"):
         env_config("wbqp/HumanoidWalk-v0", push_impulse=(0.0, 10.0))
     with pytest.raises(ValueError, match="unknown env id"):

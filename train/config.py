@@ -41,6 +41,10 @@ class TrainConfig:
     """Override the registered config's episode length (policy steps), e.g. for quick runs."""
     push_impulse: tuple[float, float] | None = None
     """Override the registered config's push-impulse range (N·s), e.g. to train on harder pushes."""
+    push_first: tuple[float, float] | None = None
+    """Override the range of the first push's time (s)."""
+    push_interval: tuple[float, float] | None = None
+    """Override the range of the time between pushes (s); (1e6, 1e6) gives one push per episode."""
     env: EnvConfig | None = None
     """Use this env config instead of the registered one of `env_id` (tests, custom sweeps)."""
     ppo: SB3PPOConfig = SB3PPOConfig()

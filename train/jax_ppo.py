@@ -358,6 +358,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--episode-length", type=int, default=None)
     ap.add_argument("--push-impulse", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                     help="train on pushes uniform in [LO, HI] N·s instead of the env's range")
+    ap.add_argument("--push-first", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="time of the first push, uniform in [LO, HI] s")
+    ap.add_argument("--push-interval", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="time between pushes, uniform in [LO, HI] s (e.g. 1e6 1e6: one push per episode)")
     ap.add_argument("--devices", type=int, default=1, help="shard over this many devices (0: all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--checkpoint-every", type=float, default=60.0,
@@ -385,7 +389,7 @@ def main(argv: list[str] | None = None) -> None:
                        minibatches=a.minibatches, learning_rate=a.learning_rate, randomize_start=a.randomize_start)
     n_dev = len(jax.devices()) if a.devices == 0 else a.devices
     mesh = Mesh(np.asarray(jax.devices()[:n_dev]), ("data",)) if n_dev > 1 else None
-    ecfg = env_config(a.env, a.episode_length, a.push_impulse)
+    ecfg = env_config(a.env, a.episode_length, a.push_impulse, a.push_first, a.push_interval)
     env = make_env(ecfg, replicated_robot(mesh) if mesh is not None else None)
     init, iteration = make_train(env, cfg, mesh)
     out = Path(a.out)
@@ -406,7 +410,7 @@ def main(argv: list[str] | None = None) -> None:
     log = open(out / "metrics.jsonl", "w")
     t_train = time.perf_counter()
     done_iters = 1
-    meta = {"env_id": a.env, "config": dataclasses.asdict(cfg), "push_impulse": list(ecfg.push.impulse)}
+    meta = {"env_id": a.env, "config": dataclasses.asdict(cfg), "push": dataclasses.asdict(ecfg.push)}
 
     def checkpoint() -> dict:
         wall = time.perf_counter() - t_train
@@ -415,7 +419,7 @@ def main(argv: list[str] | None = None) -> None:
                   "iterations": prior["iterations"] + done_iters}
         save_params(ts.params, out / "params.pkl", {**meta, "totals": totals}, ts.opt)
         summary = {
-            "env_id": a.env, "config": dataclasses.asdict(cfg), "push_impulse": list(ecfg.push.impulse),
+            "env_id": a.env, "config": dataclasses.asdict(cfg), "push": dataclasses.asdict(ecfg.push),
             "devices": n_dev, "float32": a.float32,
             "init_s": t_init, "first_iteration_s (compile+run)": t_compile, "iterations": done_iters,
             "env_steps": done_iters * steps_per_iter, "train_wall_s_after_first": wall,

@@ -26,23 +26,31 @@ from train._runtime import configure_jax
 from train.config import SB3PPOConfig, TrainConfig
 
 
-def env_config(env_id: str, episode_length: int | None = None,
-               push_impulse: tuple[float, float] | None = None) -> envs.EnvConfig:
-    """The registered config of `env_id`, optionally with another episode length or push-impulse range
-    (N·s, uniform in [lo, hi]: e.g. train on the pushes the scripted targets fail)."""
+def env_config(env_id: str, episode_length: int | None = None, push_impulse: tuple[float, float] | None = None,
+               push_first: tuple[float, float] | None = None,
+               push_interval: tuple[float, float] | None = None) -> envs.EnvConfig:
+    """The registered config of `env_id`, optionally with another episode length or push schedule: ranges
+    (uniform in [lo, hi]) of the impulse (N·s), of the first push's time and of the time between pushes (s);
+    e.g. `push_impulse=(15, 35), push_interval=(1e6, 1e6)` trains on one push per episode in the band where
+    the scripted targets start to fail."""
     if env_id not in envs.ENV_CONFIGS:
         raise ValueError(f"unknown env id {env_id!r}; registered: {sorted(envs.ENV_CONFIGS)}")
     cfg = envs.ENV_CONFIGS[env_id]
     if episode_length is not None:
         cfg = dataclasses.replace(cfg, episode_length=int(episode_length))
-    if push_impulse is not None:
-        lo, hi = (float(v) for v in push_impulse)
+    push = {}
+    for field, rng in (("impulse", push_impulse), ("first_push", push_first), ("interval", push_interval)):
+        if rng is None:
+            continue
+        lo, hi = (float(v) for v in rng)
         if not (0.0 <= lo <= hi and math.isfinite(hi)):
-            raise ValueError(f"push impulse range must be finite with 0 <= lo <= hi, got {push_impulse}")
-        if not cfg.push.enabled:
-            raise ValueError(f"{env_id} has no pushes; a push-impulse range needs a balance env")
-        cfg = dataclasses.replace(cfg, push=dataclasses.replace(cfg.push, impulse=(lo, hi)))
-    return cfg
+            raise ValueError(f"push {field} range must be finite with 0 <= lo <= hi, got {tuple(rng)}")
+        push[field] = (lo, hi)
+    if push and not cfg.push.enabled:
+        raise ValueError(f"{env_id} has no pushes; a push schedule needs a balance env")
+    if "interval" in push and push["interval"][0] <= 0.0:
+        raise ValueError(f"push interval must be > 0 s, got {push['interval']}")
+    return dataclasses.replace(cfg, push=dataclasses.replace(cfg.push, **push)) if push else cfg
 
 
 def _jsonable(obj):
@@ -93,7 +101,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, progress: bool = True) -> P
     out = Path(cfg.out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "train_config.json").write_text(json.dumps(_jsonable(cfg), indent=2))
-    ecfg = cfg.env if cfg.env is not None else env_config(cfg.env_id, cfg.episode_length, cfg.push_impulse)
+    ecfg = cfg.env if cfg.env is not None else env_config(cfg.env_id, cfg.episode_length, cfg.push_impulse, cfg.push_first, cfg.push_interval)
     raw = JaxVecEnv(cfg.num_envs, ecfg, seed=cfg.seed)
     venv = VecMonitor(raw, filename=str(out / "monitor.csv"))
     p: SB3PPOConfig = cfg.ppo
@@ -167,6 +175,10 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--episode-length", type=int, default=None, help="override the env's episode length")
     ap.add_argument("--push-impulse", type=float, nargs=2, default=None, metavar=("LO", "HI"),
                     help="train on pushes uniform in [LO, HI] N·s instead of the env's range")
+    ap.add_argument("--push-first", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="time of the first push, uniform in [LO, HI] s")
+    ap.add_argument("--push-interval", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="time between pushes, uniform in [LO, HI] s (e.g. 1e6 1e6: one push per episode)")
     ap.add_argument("--n-steps", type=int, default=d.ppo.n_steps, help="rollout length per env")
     ap.add_argument("--batch-size", type=int, default=d.ppo.batch_size)
     ap.add_argument("--n-epochs", type=int, default=d.ppo.n_epochs)
@@ -180,7 +192,9 @@ def main(argv: list[str] | None = None) -> None:
                               learning_rate=a.learning_rate)
     cfg = TrainConfig(env_id=a.env, timesteps=a.timesteps, num_envs=a.num_envs, seed=a.seed, out_dir=a.out,
                       checkpoint_every=a.checkpoint_every, episode_length=a.episode_length,
-                      push_impulse=tuple(a.push_impulse) if a.push_impulse else None, ppo=ppo)
+                      push_impulse=tuple(a.push_impulse) if a.push_impulse else None,
+                      push_first=tuple(a.push_first) if a.push_first else None,
+                      push_interval=tuple(a.push_interval) if a.push_interval else None, ppo=ppo)
     path = train(cfg, resume=a.resume, progress=not a.no_progress)
     print(f"saved {path}")
 
