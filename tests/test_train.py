@@ -137,6 +137,18 @@ def test_env_config_overrides_push_range_and_rejects_bad_ones():
     with pytest.raises(ValueError, match="unknown env id"):
         env_config("wbqp/Nope-v0")
 
+    # the flags both trainers share land in the same fields
+    import argparse
+
+    from train.config import add_push_arguments, push_ranges
+
+    ap = argparse.ArgumentParser()
+    add_push_arguments(ap)
+    ranges = push_ranges(ap.parse_args(["--push-impulse", "15", "35", "--push-interval", "1e6", "1e6"]))
+    assert ranges == {"push_impulse": (15.0, 35.0), "push_first": None, "push_interval": (1e6, 1e6)}
+    assert TrainConfig(**ranges).push_impulse == (15.0, 35.0)
+    assert env_config("wbqp/HumanoidBalance-v0", **ranges).push.interval == (1e6, 1e6)
+
 
 def test_paired_comparison_counts_discordant_episodes_and_exact_mcnemar_p():
     import math

@@ -2,9 +2,26 @@
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 
 from envs.config import EnvConfig
+
+
+def add_push_arguments(ap: argparse.ArgumentParser) -> None:
+    """The push-schedule flags both trainers take (`train.ppo.env_config` checks the ranges)."""
+    ap.add_argument("--push-impulse", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="train on pushes uniform in [LO, HI] N·s instead of the env's range")
+    ap.add_argument("--push-first", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="time of the first push, uniform in [LO, HI] s")
+    ap.add_argument("--push-interval", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                    help="time between pushes, uniform in [LO, HI] s (e.g. 1e6 1e6: one push per episode)")
+
+
+def push_ranges(a: argparse.Namespace) -> dict:
+    """`push_impulse`, `push_first`, `push_interval` of parsed flags (tuples or None), for `env_config`."""
+    return {k: None if getattr(a, k) is None else tuple(getattr(a, k))
+            for k in ("push_impulse", "push_first", "push_interval")}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -43,6 +43,7 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec as P
 
 from envs.config import REWARD_TERMS
 from envs.core import HumanoidEnv, State, autoreset_step
+from train.config import add_push_arguments, push_ranges
 from wbqp_jax._pytree import pytree_dataclass
 
 
@@ -356,12 +357,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--iterations", type=int, default=100)
     ap.add_argument("--time-budget", type=float, default=None, help="stop after this many seconds of training")
     ap.add_argument("--episode-length", type=int, default=None)
-    ap.add_argument("--push-impulse", type=float, nargs=2, default=None, metavar=("LO", "HI"),
-                    help="train on pushes uniform in [LO, HI] N·s instead of the env's range")
-    ap.add_argument("--push-first", type=float, nargs=2, default=None, metavar=("LO", "HI"),
-                    help="time of the first push, uniform in [LO, HI] s")
-    ap.add_argument("--push-interval", type=float, nargs=2, default=None, metavar=("LO", "HI"),
-                    help="time between pushes, uniform in [LO, HI] s (e.g. 1e6 1e6: one push per episode)")
+    add_push_arguments(ap)
     ap.add_argument("--devices", type=int, default=1, help="shard over this many devices (0: all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--checkpoint-every", type=float, default=60.0,
@@ -389,7 +385,7 @@ def main(argv: list[str] | None = None) -> None:
                        minibatches=a.minibatches, learning_rate=a.learning_rate, randomize_start=a.randomize_start)
     n_dev = len(jax.devices()) if a.devices == 0 else a.devices
     mesh = Mesh(np.asarray(jax.devices()[:n_dev]), ("data",)) if n_dev > 1 else None
-    ecfg = env_config(a.env, a.episode_length, a.push_impulse, a.push_first, a.push_interval)
+    ecfg = env_config(a.env, a.episode_length, **push_ranges(a))
     env = make_env(ecfg, replicated_robot(mesh) if mesh is not None else None)
     init, iteration = make_train(env, cfg, mesh)
     out = Path(a.out)

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import envs
 from train._runtime import configure_jax
-from train.config import SB3PPOConfig, TrainConfig
+from train.config import SB3PPOConfig, TrainConfig, add_push_arguments, push_ranges
 
 
 def env_config(env_id: str, episode_length: int | None = None, push_impulse: tuple[float, float] | None = None,
@@ -173,12 +173,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default=d.out_dir, help="output folder (logs, checkpoints, model)")
     ap.add_argument("--checkpoint-every", type=int, default=d.checkpoint_every)
     ap.add_argument("--episode-length", type=int, default=None, help="override the env's episode length")
-    ap.add_argument("--push-impulse", type=float, nargs=2, default=None, metavar=("LO", "HI"),
-                    help="train on pushes uniform in [LO, HI] N·s instead of the env's range")
-    ap.add_argument("--push-first", type=float, nargs=2, default=None, metavar=("LO", "HI"),
-                    help="time of the first push, uniform in [LO, HI] s")
-    ap.add_argument("--push-interval", type=float, nargs=2, default=None, metavar=("LO", "HI"),
-                    help="time between pushes, uniform in [LO, HI] s (e.g. 1e6 1e6: one push per episode)")
+    add_push_arguments(ap)
     ap.add_argument("--n-steps", type=int, default=d.ppo.n_steps, help="rollout length per env")
     ap.add_argument("--batch-size", type=int, default=d.ppo.batch_size)
     ap.add_argument("--n-epochs", type=int, default=d.ppo.n_epochs)
@@ -192,9 +187,7 @@ def main(argv: list[str] | None = None) -> None:
                               learning_rate=a.learning_rate)
     cfg = TrainConfig(env_id=a.env, timesteps=a.timesteps, num_envs=a.num_envs, seed=a.seed, out_dir=a.out,
                       checkpoint_every=a.checkpoint_every, episode_length=a.episode_length,
-                      push_impulse=tuple(a.push_impulse) if a.push_impulse else None,
-                      push_first=tuple(a.push_first) if a.push_first else None,
-                      push_interval=tuple(a.push_interval) if a.push_interval else None, ppo=ppo)
+                      ppo=ppo, **push_ranges(a))
     path = train(cfg, resume=a.resume, progress=not a.no_progress)
     print(f"saved {path}")
 
