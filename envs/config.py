@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 
 
 class Task(enum.Enum):
@@ -43,6 +44,17 @@ class PushConfig:
     interval: tuple[float, float] = (1.5, 3.0)
     duration: float = 0.1
     enabled: bool = True
+
+    def __post_init__(self) -> None:
+        # every construction path (registered ids, the trainers' flags, user code) is checked here
+        for field in ("impulse", "first_push", "interval"):
+            lo, hi = (float(v) for v in getattr(self, field))
+            if not (0.0 <= lo <= hi and math.isfinite(hi)):
+                raise ValueError(f"push {field} range must be finite with 0 <= lo <= hi, got {getattr(self, field)}")
+        if self.interval[0] <= 0.0:
+            raise ValueError(f"push interval must be > 0 s, got {self.interval}")
+        if not (0.0 < self.duration and math.isfinite(self.duration)):
+            raise ValueError(f"push duration must be a finite number of seconds > 0, got {self.duration}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -132,6 +132,12 @@ def test_env_config_overrides_push_range_and_rejects_bad_ones():
         env_config("wbqp/HumanoidBalance-v0", push_impulse=(30.0, 10.0))
     with pytest.raises(ValueError, match="interval must be > 0"):
         env_config("wbqp/HumanoidBalance-v0", push_interval=(0.0, 1.0))
+    from envs.config import PushConfig  # the checks live in PushConfig: user-built configs get them too
+
+    with pytest.raises(ValueError, match="0 <= lo <= hi"):
+        PushConfig(first_push=(1.0, float("inf")))
+    with pytest.raises(ValueError, match="duration"):
+        PushConfig(duration=0.0)
     with pytest.raises(ValueError, match="has no pushes"):
         env_config("wbqp/HumanoidWalk-v0", push_impulse=(0.0, 10.0))
     with pytest.raises(ValueError, match="unknown env id"):

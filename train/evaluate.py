@@ -220,12 +220,12 @@ def main(argv: list[str] | None = None) -> None:
         (out / "eval.json").write_text(json.dumps(report, indent=2))  # after every policy: nothing is lost
         if i == 0:
             video = (lane0, res["policy_dt"])
-    first = next(iter(report["policies"].values()))["episodes"]["success"]
+    (first_name, first), *rest = report["policies"].items()
     report["paired_vs_first"] = {}
-    for name, rec in list(report["policies"].items())[1:]:
-        c = paired_comparison(first, rec["episodes"]["success"])
+    for name, rec in rest:
+        c = paired_comparison(first["episodes"]["success"], rec["episodes"]["success"])
         report["paired_vs_first"][name] = c
-        print(f"{list(report['policies'])[0]} vs {name}: succeeds alone on {c['only_policy']} episodes, fails alone "
+        print(f"{first_name} vs {name}: succeeds alone on {c['only_policy']} episodes, fails alone "
               f"on {c['only_baseline']} (of {c['episodes']}); exact McNemar p = {c['mcnemar_p']:.2g}")
     if report["paired_vs_first"]:
         (out / "eval.json").write_text(json.dumps(report, indent=2))

@@ -14,7 +14,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import os
 import platform
 import re
@@ -38,19 +37,12 @@ def env_config(env_id: str, episode_length: int | None = None, push_impulse: tup
     cfg = envs.ENV_CONFIGS[env_id]
     if episode_length is not None:
         cfg = dataclasses.replace(cfg, episode_length=int(episode_length))
-    push = {}
-    for field, rng in (("impulse", push_impulse), ("first_push", push_first), ("interval", push_interval)):
-        if rng is None:
-            continue
-        lo, hi = (float(v) for v in rng)
-        if not (0.0 <= lo <= hi and math.isfinite(hi)):
-            raise ValueError(f"push {field} range must be finite with 0 <= lo <= hi, got {tuple(rng)}")
-        push[field] = (lo, hi)
+    push = {field: tuple(float(v) for v in rng)
+            for field, rng in (("impulse", push_impulse), ("first_push", push_first), ("interval", push_interval))
+            if rng is not None}
     if push and not cfg.push.enabled:
         raise ValueError(f"{env_id} has no pushes; a push schedule needs a balance env")
-    if "interval" in push and push["interval"][0] <= 0.0:
-        raise ValueError(f"push interval must be > 0 s, got {push['interval']}")
-    return dataclasses.replace(cfg, push=dataclasses.replace(cfg.push, **push)) if push else cfg
+    return dataclasses.replace(cfg, push=dataclasses.replace(cfg.push, **push)) if push else cfg  # PushConfig checks
 
 
 def _jsonable(obj):
