@@ -73,6 +73,28 @@ def test_jax_ppo_tiny_run_completes_and_loss_decreases():
     moved = jax.tree.map(lambda a, b: float(np.max(np.abs(np.asarray(a) - np.asarray(b)))), p0,
                          jax.device_get(ts.params))
     assert max(jax.tree.leaves(moved)) > 0
+    # the observation statistics took in the reset observations and every rollout
+    assert float(ts.obs_stats.count) == cfg.num_envs * (1 + 3 * cfg.rollout_length)
+    assert "obs_norm" in ts.policy_params(cfg) and "obs_norm" not in ts.params
+
+
+def test_obs_stats_merge_equals_the_batch_moments_and_normalize_uses_them():
+    from train.jax_ppo import OBS_STD_FLOOR, ObsStats, _normalize
+
+    rng = np.random.default_rng(0)
+    a = rng.normal(1.0, 3.0, (5, 7, 4))
+    b = rng.normal(-2.0, 0.5, (11, 4))
+    b[:, 3] = 0.25  # a constant entry: divided by the floor, not by 0
+    s = ObsStats.create(4).update(jax.numpy.asarray(a)).update(jax.numpy.asarray(b))
+    x = np.concatenate([a.reshape(-1, 4), b])
+    np.testing.assert_allclose(float(s.count), x.shape[0])
+    np.testing.assert_allclose(np.asarray(s.mean), x.mean(0), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(np.asarray(s.m2) / x.shape[0], x.var(0), rtol=1e-10)
+    obs = jax.numpy.asarray(x[:3])
+    z = np.asarray(_normalize({"obs_norm": s.as_dict()}, obs))
+    std = np.maximum(x.std(0), OBS_STD_FLOOR)
+    np.testing.assert_allclose(z, np.clip((x[:3] - x.mean(0)) / std, -10, 10), rtol=1e-9, atol=1e-9)
+    np.testing.assert_array_equal(np.asarray(_normalize({}, obs)), x[:3])  # no statistics: raw observations
 
 
 def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
@@ -89,6 +111,7 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
     params, meta = load_params(tmp_path / "params.pkl")
     assert meta["env_id"] == "wbqp/HumanoidBalancePD-v0"
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(params))
+    assert float(params["obs_norm"]["count"]) == 2 * (1 + 3 * 4)  # the policy's statistics travel with it
 
     # --resume continues from the checkpoint: the counts go on and the Adam step count too
     from train.jax_ppo import load_checkpoint
@@ -96,12 +119,16 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
     args = ["--env", "wbqp/HumanoidBalancePD-v0", "--num-envs", "2", "--rollout-length", "4", "--epochs", "1",
             "--minibatches", "1", "--iterations", "2", "--episode-length", "6", "--checkpoint-every", "0",
             "--push-impulse", "5", "10"]
-    main(args + ["--resume", str(tmp_path / "params.pkl"), "--out", str(tmp_path / "more")])
+    main(args + ["--resume", str(tmp_path / "params.pkl"), "--out", str(tmp_path / "more"), "--gamma", "0.995",
+                 "--reward-scale", "0.1"])
     more = json.loads((tmp_path / "more" / "summary.json").read_text())
+    assert more["config"]["gamma"] == 0.995 and more["config"]["reward_scale"] == 0.1
     assert more["totals_including_resumed"]["env_steps"] == (3 + 2) * 2 * 4
     _, opt0, _ = load_checkpoint(tmp_path / "params.pkl")
     _, opt1, _ = load_checkpoint(tmp_path / "more" / "params.pkl")
     assert int(opt0.count) == 3 and int(opt1.count) == 5  # one minibatch per iteration
+    p1, _ = load_params(tmp_path / "more" / "params.pkl")
+    assert float(p1["obs_norm"]["count"]) == 2 * (1 + 3 * 4) + 2 * 2 * 4  # resumed statistics go on
     with pytest.raises(ValueError, match="trained on"):
         main(["--env", "wbqp/HumanoidBalance-v0", "--iterations", "1", "--resume", str(tmp_path / "params.pkl"),
               "--out", str(tmp_path / "bad")])
@@ -186,7 +213,15 @@ def test_evaluate_cli_writes_paired_report(tmp_path):
     same = report["paired_vs_first"]["scripted#2"]  # the same policy on the same seeded episodes: no discordance
     assert (same["only_policy"], same["only_baseline"], same["mcnemar_p"]) == (0, 0, 1.0)
     assert len(report["policies"]["scripted"]["episodes"]["success"]) == 2
+    assert report["policies"]["scripted"]["episodes"]["seed"] == [1000, 1001]
     assert (tmp_path / "push_success.png").stat().st_size > 0
+    # --seeds reruns chosen episodes: seed 1001 alone is the same episode as lane 1 above
+    main(["--model", "scripted", "--env", "wbqp/HumanoidBalancePD-v0", "--seeds", "1001", "--episode-length", "4",
+          "--impulse-max", "5", "--bins", "2", "--out", str(tmp_path / "one")])
+    one = json.loads((tmp_path / "one" / "eval.json").read_text())["policies"]["scripted"]["episodes"]
+    both = report["policies"]["scripted"]["episodes"]
+    assert one["seed"] == [1001] and one["impulse"] == pytest.approx([both["impulse"][1]], rel=1e-9)
+    assert one["return"] == pytest.approx([both["return"][1]], rel=1e-6)  # batch of 1 vs 2: round-off only
 
 
 def test_curves_plot_resumed_runs_and_reject_empty_files(tmp_path):

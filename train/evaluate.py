@@ -23,7 +23,7 @@ import json
 import math
 import os
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -76,13 +76,19 @@ def load_policy(spec: str, action_size: int) -> Policy:
     return lambda obs: np.clip(model.predict(obs, deterministic=True)[0], -1.0, 1.0).astype(np.float32)
 
 
-def run_episodes(cfg: EvalConfig, policy: Policy, *, record_lane0: bool = False) -> dict:
-    """One episode per lane; returns per-episode impulse, success, return, length, QP failure rate."""
+def run_episodes(cfg: EvalConfig, policy: Policy, *, record_lane0: bool = False,
+                 seeds: Sequence[int] | None = None) -> dict:
+    """One episode per lane (seeds `cfg.seed + i`, or `seeds`: e.g. only the discordant episodes of an
+    earlier evaluation, rerun longer); returns per-episode seed, impulse, success, return, length, QP
+    failure rate."""
     from envs.batched import BatchedRunner
 
-    runner = BatchedRunner(sweep_config(cfg), cfg.episodes)
-    obs = runner.reset([cfg.seed + i for i in range(cfg.episodes)])
-    n = cfg.episodes
+    seeds = [cfg.seed + i for i in range(cfg.episodes)] if seeds is None else [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("no episodes to run: pass episodes >= 1 or a non-empty seeds list")
+    runner = BatchedRunner(sweep_config(cfg), len(seeds))
+    obs = runner.reset(seeds)
+    n = len(seeds)
     finished = np.zeros(n, bool)
     success = np.zeros(n, bool)
     impulse = np.zeros(n)
@@ -107,6 +113,7 @@ def run_episodes(cfg: EvalConfig, policy: Policy, *, record_lane0: bool = False)
             break
     frames_qpos = [q for q in frames_qpos if q is not None]
     return {
+        "seed": seeds,
         "impulse": impulse.tolist(),
         "success": success.tolist(),
         "return": ret.tolist(),
@@ -196,6 +203,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--impulse-max", type=float, default=d.impulse_max)
     ap.add_argument("--bins", type=int, default=d.bins)
     ap.add_argument("--seed", type=int, default=d.seed)
+    ap.add_argument("--seeds", type=int, nargs="+", default=None, metavar="S",
+                    help="run exactly these episodes instead of --episodes from --seed (e.g. an earlier "
+                         "evaluation's discordant ones, rerun with a longer --episode-length)")
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--video", action="store_true", help="write an MP4 of lane 0 under --model")
     ap.add_argument("--float32", action="store_true")
@@ -211,7 +221,8 @@ def main(argv: list[str] | None = None) -> None:
     for i, spec in enumerate([a.model] + a.baseline):
         name = "scripted" if spec == "scripted" else f"{Path(spec).parent.name}/{Path(spec).stem}"
         name = name if name not in summaries else f"{name}#{i + 1}"  # two specs of one name stay apart
-        res = run_episodes(cfg, load_policy(spec, core.action_size), record_lane0=(i == 0 and a.video))
+        res = run_episodes(cfg, load_policy(spec, core.action_size), record_lane0=(i == 0 and a.video),
+                           seeds=a.seeds)
         lane0 = res.pop("lane0_qpos")
         summaries[name] = summarize(res, cfg)
         report["policies"][name] = {"spec": spec, "summary": summaries[name], "episodes": res}

@@ -18,6 +18,12 @@ One iteration (`train_iteration`, one jitted program):
 Actions are sampled unclipped (log-probabilities of the sample, as SB3 does) and clipped to [−1, 1]
 by the env core. Policy: tanh MLP mean, state-independent log std; value: a separate tanh MLP.
 
+Observations are normalized by running statistics (`ObsStats`, as Brax does): the raw observation of
+a pushed robot moves by a few hundredths in most entries (joint angles, gravity in the base frame), so
+without it the MLP barely sees the push. The statistics are updated from each rollout before its
+update, saved inside the checkpoint's params (`params["obs_norm"]`) and restored by `--resume`;
+`policy_mean` / `value` apply them wherever the params go (evaluation included).
+
 Sharding (issue 9): `make_train(env, cfg, mesh)` with a `jax.sharding.Mesh` of axis "data" places the
 env states and the rollout along the env axis on the mesh's devices and replicates the parameters and
 optimizer state; XLA's SPMD partitioner inserts the cross-device reductions of the gradient means.
@@ -29,7 +35,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import functools
 import json
 import pickle
 import time
@@ -58,6 +63,10 @@ class JaxPPOConfig:
     learning_rate: float = 3e-4
     gamma: float = 0.99
     gae_lambda: float = 0.95
+    reward_scale: float = 1.0
+    """Rewards are multiplied by this in GAE only (logged rewards stay unscaled): a return of ~200 gives a
+    value loss that dominates the shared global-norm gradient clip."""
+    normalize_observations: bool = True
     clip: float = 0.2
     vf_coef: float = 0.5
     ent_coef: float = 0.0
@@ -76,6 +85,10 @@ class JaxPPOConfig:
     def __post_init__(self) -> None:
         if (self.num_envs * self.rollout_length) % self.minibatches:
             raise ValueError("num_envs * rollout_length must be divisible by minibatches")
+        if not (0.0 < self.gamma <= 1.0 and 0.0 <= self.gae_lambda <= 1.0):
+            raise ValueError(f"need 0 < gamma <= 1 and 0 <= gae_lambda <= 1, got {self.gamma}, {self.gae_lambda}")
+        if not self.reward_scale > 0.0:
+            raise ValueError(f"reward_scale must be > 0, got {self.reward_scale}")
 
 
 # ---------------------------------------------------------------------------------------- networks
@@ -104,12 +117,56 @@ def init_params(key: jax.Array, obs_size: int, action_size: int, cfg: JaxPPOConf
     }
 
 
+# ---------------------------------------------------------------------------------------- observation statistics
+OBS_STD_FLOOR = 1e-2
+"""Entries that barely vary (the zero command of the balance task) are divided by this, not by ~0."""
+OBS_CLIP = 10.0
+
+
+@pytree_dataclass
+class ObsStats:
+    """Running mean and sum of squared deviations of the observations (Chan et al.'s batch merge)."""
+
+    count: jax.Array
+    mean: jax.Array
+    m2: jax.Array
+
+    @staticmethod
+    def create(obs_size: int, dtype=None) -> "ObsStats":
+        dtype = dtype or jnp.zeros(()).dtype
+        return ObsStats(count=jnp.zeros((), dtype), mean=jnp.zeros(obs_size, dtype), m2=jnp.zeros(obs_size, dtype))
+
+    def update(self, obs: jax.Array) -> "ObsStats":
+        """Merge a batch `obs (..., obs_size)` into the statistics."""
+        x = obs.reshape(-1, obs.shape[-1]).astype(self.mean.dtype)
+        n_b = jnp.asarray(x.shape[0], self.count.dtype)
+        mean_b = jnp.mean(x, axis=0)
+        m2_b = jnp.sum((x - mean_b) ** 2, axis=0)
+        n = self.count + n_b
+        delta = mean_b - self.mean
+        return ObsStats(count=n, mean=self.mean + delta * (n_b / n),
+                        m2=self.m2 + m2_b + delta**2 * (self.count * n_b / n))
+
+    def as_dict(self) -> dict[str, jax.Array]:
+        return {"count": self.count, "mean": self.mean, "m2": self.m2}
+
+
+def _normalize(params: dict[str, Any], obs: jax.Array) -> jax.Array:
+    """`obs` standardized by `params["obs_norm"]` (absent in runs without normalization: identity)."""
+    norm = params.get("obs_norm")
+    if norm is None:
+        return obs
+    norm = jax.lax.stop_gradient(norm)
+    std = jnp.sqrt(norm["m2"] / jnp.maximum(norm["count"], 1.0))
+    return jnp.clip((obs - norm["mean"]) / jnp.maximum(std, OBS_STD_FLOOR), -OBS_CLIP, OBS_CLIP)
+
+
 def policy_mean(params: dict[str, Any], obs: jax.Array) -> jax.Array:
-    return _mlp(params["pi"], obs)
+    return _mlp(params["pi"], _normalize(params, obs))
 
 
 def value(params: dict[str, Any], obs: jax.Array) -> jax.Array:
-    return _mlp(params["v"], obs)[..., 0]
+    return _mlp(params["v"], _normalize(params, obs))[..., 0]
 
 
 def _log_prob(mean: jax.Array, log_std: jax.Array, a: jax.Array) -> jax.Array:
@@ -150,9 +207,19 @@ def adam_update(cfg: JaxPPOConfig, grads: Any, state: AdamState, params: Any) ->
 @pytree_dataclass
 class TrainState:
     params: Any
+    """Policy and value networks (what Adam updates)."""
     opt: AdamState
+    obs_stats: ObsStats
     env_states: State
     key: jax.Array
+
+    def policy_params(self, cfg: JaxPPOConfig) -> dict[str, Any]:
+        """The params the policy runs with: the networks plus, when normalizing, `obs_norm`."""
+        return with_obs_norm(self.params, self.obs_stats if cfg.normalize_observations else None)
+
+
+def with_obs_norm(params: dict[str, Any], stats: ObsStats | None) -> dict[str, Any]:
+    return dict(params) if stats is None else {**params, "obs_norm": stats.as_dict()}
 
 
 @pytree_dataclass
@@ -167,13 +234,15 @@ class Transition:
     final_obs: jax.Array
 
 
-def _loss(cfg: JaxPPOConfig, params, batch: Transition, adv: jax.Array, ret: jax.Array):
+def _loss(cfg: JaxPPOConfig, params, stats: ObsStats | None, batch: Transition, adv: jax.Array, ret: jax.Array):
+    net = params
+    params = with_obs_norm(params, stats)
     mean = policy_mean(params, batch.obs)
     logp = _log_prob(mean, params["log_std"], batch.action)
     ratio = jnp.exp(logp - batch.logp)
     pg = -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv))
     v_loss = jnp.mean((value(params, batch.obs) - ret) ** 2)
-    entropy = jnp.sum(params["log_std"] + 0.5 * jnp.log(2 * jnp.pi * jnp.e))
+    entropy = jnp.sum(net["log_std"] + 0.5 * jnp.log(2 * jnp.pi * jnp.e))
     total = pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
     return total, {"policy_loss": pg, "value_loss": v_loss, "entropy": entropy}
 
@@ -207,7 +276,9 @@ def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
             start = jax.random.randint(k_start, (N,), 0, env.config.episode_length, jnp.int32)
             # the push schedule counts in absolute steps: shift it with the start
             states = states.replace(info={**states.info, "step": start, "next_push": states.info["next_push"] + start})
-        return TrainState(params=params, opt=adam_init(params), env_states=shard_envs(states), key=key)
+        stats = ObsStats.create(env.obs_size, states.obs.dtype).update(states.obs)
+        return TrainState(params=params, opt=adam_init(params), obs_stats=stats, env_states=shard_envs(states),
+                          key=key)
 
     def rollout(params, states: State, key: jax.Array):
         def one(carry, k):
@@ -233,7 +304,7 @@ def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
 
     def gae(params, tr: Transition):
         v_next = value(params, tr.final_obs)
-        delta = tr.reward + cfg.gamma * (1.0 - tr.terminated) * v_next - tr.value
+        delta = cfg.reward_scale * tr.reward + cfg.gamma * (1.0 - tr.terminated) * v_next - tr.value
 
         def back(acc, x):
             d, done = x
@@ -245,13 +316,16 @@ def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
 
     def iteration(ts: TrainState):
         key, k_roll, k_perm = jax.random.split(ts.key, 3)
-        env_states, (tr, stats) = rollout(ts.params, ts.env_states, k_roll)
-        adv, ret = gae(ts.params, tr)
+        env_states, (tr, stats) = rollout(ts.policy_params(cfg), ts.env_states, k_roll)
+        # the statistics take in this rollout first (as Brax does); GAE and the update use the new ones
+        obs_stats = ts.obs_stats.update(tr.obs)
+        norm = obs_stats if cfg.normalize_observations else None
+        adv, ret = gae(with_obs_norm(ts.params, norm), tr)
         # (T, N, ...) → (N·T, ...), env-major, so each device's block of envs stays contiguous
         flat = lambda x: jnp.swapaxes(x, 0, 1).reshape((N * T,) + x.shape[2:])  # noqa: E731
         batch, adv, ret = jax.tree.map(flat, tr), flat(adv), flat(ret)
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        loss_fn = functools.partial(_loss, cfg)
+        loss_fn = lambda p, *rest: _loss(cfg, p, norm, *rest)  # noqa: E731
         loss_before, _ = loss_fn(ts.params, batch, adv, ret)
         mb = N * T // cfg.minibatches
 
@@ -273,7 +347,7 @@ def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
                         for k, v in stats.items()})
         metrics.update(loss_before=loss_before, loss_after=loss_after, mean_reward=jnp.mean(tr.reward),
                        log_std=jnp.mean(params["log_std"]))
-        return TrainState(params=params, opt=opt, env_states=env_states, key=key), metrics
+        return TrainState(params=params, opt=opt, obs_stats=obs_stats, env_states=env_states, key=key), metrics
 
     if mesh is None:
         return jax.jit(init), jax.jit(iteration, donate_argnums=0)
@@ -331,18 +405,23 @@ def _check_env(meta: dict, env_id: str, path) -> None:
 
 
 def resume_state(ts: TrainState, path: str | Path, env_id: str) -> tuple[TrainState, dict]:
-    """`ts` with the policy, value function and Adam state of checkpoint `path` (fresh env states and key).
+    """`ts` with the policy, value function, observation statistics and Adam state of checkpoint `path`
+    (fresh env states and key).
 
     The checkpoint must come from the same env and network sizes; else a ValueError says what differs."""
     params, opt, meta = load_checkpoint(path)
     _check_env(meta, env_id, path)
+    params = dict(params)
+    norm = params.pop("obs_norm", None)
     shapes = lambda t: jax.tree.map(jnp.shape, t)  # noqa: E731
     if jax.tree.structure(params) != jax.tree.structure(ts.params) or shapes(params) != shapes(ts.params):
         raise ValueError(f"{path}: network shapes {shapes(params)} differ from this run's {shapes(ts.params)} "
                          "(same env, --hidden sizes and observation/action layout needed)")
     cast = lambda new, old: jax.tree.map(lambda a, b: jnp.asarray(a, b.dtype), new, old)  # noqa: E731
     opt = adam_init(params) if opt is None else opt
-    return ts.replace(params=cast(params, ts.params), opt=cast(opt, ts.opt)), meta
+    # a checkpoint without statistics (older runs) keeps this run's fresh ones
+    stats = ts.obs_stats if norm is None else cast(ObsStats(**norm), ts.obs_stats)
+    return ts.replace(params=cast(params, ts.params), opt=cast(opt, ts.opt), obs_stats=stats), meta
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -354,6 +433,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--epochs", type=int, default=d.epochs)
     ap.add_argument("--minibatches", type=int, default=d.minibatches)
     ap.add_argument("--learning-rate", type=float, default=d.learning_rate)
+    ap.add_argument("--gamma", type=float, default=d.gamma, help="discount per policy step")
+    ap.add_argument("--gae-lambda", type=float, default=d.gae_lambda)
+    ap.add_argument("--ent-coef", type=float, default=d.ent_coef)
+    ap.add_argument("--reward-scale", type=float, default=d.reward_scale,
+                    help="multiply rewards by this in the value targets (e.g. 0.1 for returns of ~200)")
+    ap.add_argument("--no-normalize-obs", dest="normalize_observations", action="store_false",
+                    help="feed raw observations to the networks (default: running mean/std normalization)")
     ap.add_argument("--iterations", type=int, default=100)
     ap.add_argument("--time-budget", type=float, default=None, help="stop after this many seconds of training")
     ap.add_argument("--episode-length", type=int, default=None)
@@ -382,7 +468,9 @@ def main(argv: list[str] | None = None) -> None:
     from train.ppo import env_config, hardware
 
     cfg = JaxPPOConfig(num_envs=a.num_envs, rollout_length=a.rollout_length, epochs=a.epochs,
-                       minibatches=a.minibatches, learning_rate=a.learning_rate, randomize_start=a.randomize_start)
+                       minibatches=a.minibatches, learning_rate=a.learning_rate, gamma=a.gamma,
+                       gae_lambda=a.gae_lambda, ent_coef=a.ent_coef, reward_scale=a.reward_scale,
+                       normalize_observations=a.normalize_observations, randomize_start=a.randomize_start)
     n_dev = len(jax.devices()) if a.devices == 0 else a.devices
     mesh = Mesh(np.asarray(jax.devices()[:n_dev]), ("data",)) if n_dev > 1 else None
     ecfg = env_config(a.env, a.episode_length, **push_ranges(a))
@@ -413,7 +501,7 @@ def main(argv: list[str] | None = None) -> None:
         totals = {"env_steps": prior["env_steps"] + done_iters * steps_per_iter,
                   "train_wall_s": prior["train_wall_s"] + t_compile + wall,
                   "iterations": prior["iterations"] + done_iters}
-        save_params(ts.params, out / "params.pkl", {**meta, "totals": totals}, ts.opt)
+        save_params(ts.policy_params(cfg), out / "params.pkl", {**meta, "totals": totals}, ts.opt)
         summary = {
             "env_id": a.env, "config": dataclasses.asdict(cfg), "push": dataclasses.asdict(ecfg.push),
             "devices": n_dev, "float32": a.float32,
