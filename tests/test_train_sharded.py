@@ -41,7 +41,9 @@ for name, mesh in (("plain", None), ("sharded", Mesh(np.asarray(jax.devices()), 
 p_err = max(float(np.max(np.abs(a - b))) for a, b in zip(jax.tree.leaves(results["plain"][0]),
                                                          jax.tree.leaves(results["sharded"][0])))
 o_err = float(np.max(np.abs(results["plain"][2] - results["sharded"][2])))
-m_err = max(abs(float(results["plain"][1][k]) - float(results["sharded"][1][k])) for k in results["plain"][1])
+# relative to the metric's size: losses are O(10-100) and round-off of the sharded reductions scales with them
+m_err = max(abs(float(results["plain"][1][k]) - float(results["sharded"][1][k])) / max(1.0, abs(float(results["plain"][1][k])))
+            for k in results["plain"][1])
 print("RESULT" + json.dumps({"param_err": p_err, "obs_err": o_err, "metric_err": m_err,
                              "n_shards": results["n_shards"], "shard_rows": results["shard_rows"]}))
 """
@@ -64,4 +66,4 @@ def test_sharded_ppo_iteration_equals_unsharded_on_4_fake_devices():
     assert r["n_shards"] == 4 and r["shard_rows"] == [1]  # one env per device: really sharded
     assert r["obs_err"] < 1e-9, r
     assert r["param_err"] < 1e-9, r
-    assert r["metric_err"] < 1e-8, r
+    assert r["metric_err"] < 1e-8, r  # relative (absolute below 1)
