@@ -193,3 +193,16 @@ def test_default_solver_follows_the_model_precision():
     assert s32.max_iter == 20 and _default_tol(np.float32, s32.tol, s32.rtol) == (1e-4, 1e-5)
     robot = humanoid()
     assert WholeBodyController.create(robot).stack.solver == default_solver(robot.m.body_mass.dtype)
+
+
+def test_controller_keeps_float64_regularization_in_float32():
+    """The controller's stack sets its regularization explicitly, so float32 does not take Stack's wider
+    float32 default (physical units: it made the float32 controller fall to 15 N·s pushes)."""
+    from wbqp_jax.control.controller import CONTROLLER_REG, CONTROLLER_REG_FINAL, WholeBodyController
+
+    stack = WholeBodyController.create(humanoid()).stack
+    for dtype in (np.float64, np.float32):
+        r = stack.resolve(dtype)
+        assert (r.reg, r.reg_final) == (CONTROLLER_REG, CONTROLLER_REG_FINAL)
+        assert r.reg.tau == 1e-5 and r.reg_final.tau == 1e-4
+    assert stack.resolve(np.float32).pin_tol == 1e-2  # the float32 pin band is still Stack's

@@ -61,6 +61,7 @@ from mujoco import mjx
 
 from wbqp_jax import dynamics as dyn
 from wbqp_jax._pytree import pytree_dataclass
+from wbqp_jax.formulation import Regularization
 from wbqp_jax.hierarchy import HierarchySolution, Stack, solve_hierarchy
 from wbqp_jax.qp.solvers import InteriorPoint
 from wbqp_jax.control.sim import support_forces
@@ -185,6 +186,11 @@ class StepInfo:
     qdd: jax.Array
 
 
+CONTROLLER_REG = Regularization(tau=1e-5, qdd=1e-5, lam=1e-5)
+"""The controller's per-level regularization in float64 and float32 alike (see `WholeBodyController.create`)."""
+CONTROLLER_REG_FINAL = Regularization(tau=1e-4, qdd=1e-4, lam=1e-4)
+
+
 def default_solver(dtype) -> InteriorPoint:
     """The controller's level solver for `dtype`.
 
@@ -255,7 +261,10 @@ class WholeBodyController:
             raise ValueError(f"levels must name 'angular_momentum' exactly when momentum=True; got momentum={momentum}, "
                              f"levels={levels}")
         solver = solver or default_solver(robot.m.body_mass.dtype)  # the MJX model's precision
-        stack = Stack(levels=levels, solver=solver, pin_tol=pin_tol)
+        # float64's regularization in both precisions: it weighs τ and λ in physical units, and Stack's wider
+        # float32 default (1e-3 / 1e-2) made the float32 controller fall to every 15 N·s push of the sweep
+        # (0 / 8 lanes vs 8 / 8 with these values; RESULTS.md "Float32 controller under pushes")
+        stack = Stack(levels=levels, solver=solver, pin_tol=pin_tol, reg=CONTROLLER_REG, reg_final=CONTROLLER_REG_FINAL)
         q_stand = robot.keyframe_qpos() if q_stand is None else np.asarray(q_stand, float)
         from wbqp_jax.control.references import standing_geometry
 
