@@ -42,8 +42,8 @@ p_err = max(float(np.max(np.abs(a - b))) for a, b in zip(jax.tree.leaves(results
                                                          jax.tree.leaves(results["sharded"][0])))
 o_err = float(np.max(np.abs(results["plain"][2] - results["sharded"][2])))
 # relative to the metric's size: losses are O(10-100) and round-off of the sharded reductions scales with them
-m_err = max(abs(float(results["plain"][1][k]) - float(results["sharded"][1][k])) / max(1.0, abs(float(results["plain"][1][k])))
-            for k in results["plain"][1])
+plain_m, sharded_m = results["plain"][1], results["sharded"][1]
+m_err = max(abs(float(plain_m[k]) - float(sharded_m[k])) / max(1.0, abs(float(plain_m[k]))) for k in plain_m)
 print("RESULT" + json.dumps({"param_err": p_err, "obs_err": o_err, "metric_err": m_err,
                              "n_shards": results["n_shards"], "shard_rows": results["shard_rows"]}))
 """

@@ -50,11 +50,19 @@ class EvalConfig:
     seed: int = 1000
 
 
+def one_push_config(base: envs.EnvConfig, impulse: tuple[float, float], push_time: float, episode_length: int,
+                    duration: float | None = None) -> envs.EnvConfig:
+    """`base` with the evaluation protocol's push: exactly one, at `push_time` s, impulse uniform in
+    `impulse` N·s, lasting `duration` s (`None`: `base`'s), in episodes of `episode_length` policy steps."""
+    push = dataclasses.replace(base.push, impulse=tuple(impulse), first_push=(push_time, push_time),
+                               interval=(1e6, 1e6), enabled=True,
+                               duration=base.push.duration if duration is None else duration)
+    return dataclasses.replace(base, episode_length=episode_length, push=push)
+
+
 def sweep_config(cfg: EvalConfig) -> envs.EnvConfig:
-    base = env_config(cfg.env_id)
-    push = envs.PushConfig(impulse=(0.0, cfg.impulse_max), first_push=(cfg.push_time, cfg.push_time),
-                           interval=(1e6, 1e6), duration=cfg.push_duration)
-    return dataclasses.replace(base, episode_length=cfg.episode_length, push=push)
+    return one_push_config(env_config(cfg.env_id), (0.0, cfg.impulse_max), cfg.push_time, cfg.episode_length,
+                           cfg.push_duration)
 
 
 def load_policy(spec: str, action_size: int) -> Policy:

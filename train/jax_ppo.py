@@ -235,14 +235,13 @@ class Transition:
 
 
 def _loss(cfg: JaxPPOConfig, params, stats: ObsStats | None, batch: Transition, adv: jax.Array, ret: jax.Array):
-    net = params
     params = with_obs_norm(params, stats)
     mean = policy_mean(params, batch.obs)
     logp = _log_prob(mean, params["log_std"], batch.action)
     ratio = jnp.exp(logp - batch.logp)
     pg = -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv))
     v_loss = jnp.mean((value(params, batch.obs) - ret) ** 2)
-    entropy = jnp.sum(net["log_std"] + 0.5 * jnp.log(2 * jnp.pi * jnp.e))
+    entropy = jnp.sum(params["log_std"] + 0.5 * jnp.log(2 * jnp.pi * jnp.e))
     total = pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
     return total, {"policy_loss": pg, "value_loss": v_loss, "entropy": entropy}
 

@@ -48,7 +48,8 @@ class ProbeConfig:
 
     def __post_init__(self) -> None:
         if self.seeds < 1 or self.samples < 2 or self.rounds < 1 or self.episode_length < 1:
-            raise ValueError("need seeds >= 1, samples >= 2 (copy 0 is the scripted run), rounds >= 1")
+            raise ValueError("need seeds >= 1, samples >= 2 (copy 0 is the scripted run), rounds >= 1, "
+                             "episode_length >= 1")
         if not 0.0 < self.elite_frac <= 1.0:
             raise ValueError(f"elite_frac must be in (0, 1], got {self.elite_frac}")
         if not 0.0 < self.hold[0] <= self.hold[1]:
@@ -56,14 +57,12 @@ class ProbeConfig:
 
 
 def probe_env_config(cfg: ProbeConfig, base=None):
-    """The env of `cfg.env_id` (or `base`, an `EnvConfig`) with the probe's one push and episode length."""
-    import envs
+    """The env of `cfg.env_id` (or `base`, an `EnvConfig`) with the evaluation protocol's one push."""
+    from train.evaluate import one_push_config
     from train.ppo import env_config
 
     base = env_config(cfg.env_id) if base is None else base
-    push = dataclasses.replace(base.push, impulse=cfg.impulse, first_push=(cfg.push_time, cfg.push_time),
-                               interval=(1e6, 1e6), enabled=True)
-    return dataclasses.replace(base, episode_length=cfg.episode_length, push=push)
+    return one_push_config(base, cfg.impulse, cfg.push_time, cfg.episode_length)
 
 
 def make_rollout(env, episode_length: int):
