@@ -102,9 +102,10 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
 
     main(["--env", "wbqp/HumanoidBalancePD-v0", "--num-envs", "2", "--rollout-length", "4", "--epochs", "1",
           "--minibatches", "1", "--iterations", "3", "--episode-length", "6", "--checkpoint-every", "0",
-          "--push-impulse", "5", "10", "--out", str(tmp_path)])
+          "--push-impulse", "5", "10", "--log-std-init", "-1.5", "--out", str(tmp_path)])
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["iterations"] == 3 and summary["env_steps"] == 3 * 2 * 4
+    assert summary["config"]["log_std_init"] == -1.5
     assert summary["push"]["impulse"] == [5.0, 10.0]
     rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     assert [r["iteration"] for r in rows] == [1, 2]
@@ -112,6 +113,7 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
     assert meta["env_id"] == "wbqp/HumanoidBalancePD-v0"
     assert all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree.leaves(params))
     assert float(params["obs_norm"]["count"]) == 2 * (1 + 3 * 4)  # the policy's statistics travel with it
+    np.testing.assert_allclose(np.asarray(params["log_std"]), -1.5, atol=0.01)  # 3 Adam steps of 3e-4 from it
 
     # --resume continues from the checkpoint: the counts go on and the Adam step count too
     from train.jax_ppo import load_checkpoint
@@ -132,6 +134,19 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
     with pytest.raises(ValueError, match="trained on"):
         main(["--env", "wbqp/HumanoidBalance-v0", "--iterations", "1", "--resume", str(tmp_path / "params.pkl"),
               "--out", str(tmp_path / "bad")])
+
+
+def test_jax_ppo_config_rejects_bad_values():
+    from train.jax_ppo import JaxPPOConfig
+
+    with pytest.raises(ValueError, match="divisible by minibatches"):
+        JaxPPOConfig(num_envs=3, rollout_length=3, minibatches=2)
+    with pytest.raises(ValueError, match="gamma"):
+        JaxPPOConfig(gamma=0.0)
+    with pytest.raises(ValueError, match="reward_scale"):
+        JaxPPOConfig(reward_scale=-1.0)
+    with pytest.raises(ValueError, match="log_std_init"):
+        JaxPPOConfig(log_std_init=float("nan"))
 
 
 def test_evaluate_summary_bins_success_by_impulse():

@@ -89,6 +89,8 @@ class JaxPPOConfig:
             raise ValueError(f"need 0 < gamma <= 1 and 0 <= gae_lambda <= 1, got {self.gamma}, {self.gae_lambda}")
         if not self.reward_scale > 0.0:
             raise ValueError(f"reward_scale must be > 0, got {self.reward_scale}")
+        if not np.isfinite(self.log_std_init):
+            raise ValueError(f"log_std_init must be finite, got {self.log_std_init}")
 
 
 # ---------------------------------------------------------------------------------------- networks
@@ -435,6 +437,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--gamma", type=float, default=d.gamma, help="discount per policy step")
     ap.add_argument("--gae-lambda", type=float, default=d.gae_lambda)
     ap.add_argument("--ent-coef", type=float, default=d.ent_coef)
+    ap.add_argument("--log-std-init", type=float, default=d.log_std_init,
+                    help="initial log standard deviation of the Gaussian policy (actions in [-1, 1]); a fresh "
+                         "policy's mean is ~0, the scripted targets, so this sets how far exploration strays")
     ap.add_argument("--reward-scale", type=float, default=d.reward_scale,
                     help="multiply rewards by this in the value targets (e.g. 0.1 for returns of ~200)")
     ap.add_argument("--no-normalize-obs", dest="normalize_observations", action="store_false",
@@ -469,6 +474,7 @@ def main(argv: list[str] | None = None) -> None:
     cfg = JaxPPOConfig(num_envs=a.num_envs, rollout_length=a.rollout_length, epochs=a.epochs,
                        minibatches=a.minibatches, learning_rate=a.learning_rate, gamma=a.gamma,
                        gae_lambda=a.gae_lambda, ent_coef=a.ent_coef, reward_scale=a.reward_scale,
+                       log_std_init=a.log_std_init,
                        normalize_observations=a.normalize_observations, randomize_start=a.randomize_start)
     n_dev = len(jax.devices()) if a.devices == 0 else a.devices
     mesh = Mesh(np.asarray(jax.devices()[:n_dev]), ("data",)) if n_dev > 1 else None

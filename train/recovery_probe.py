@@ -14,8 +14,9 @@ direction, impulse uniform in `--impulse`), and `--samples` copies of it run sid
 with copy 0 of every seed at c = 0 (the scripted targets, in the same program). The copies share the
 episode's rng, so they meet the same push. A few rounds of the cross-entropy method refine (c, h) per
 seed around the copies that stayed up longest. Reported per seed: the impulse, the scripted fall step,
-the best fall step found (`episode_length` = survived), the share of samples that survived, and the best
-(c, h); in total, how many scripted falls some schedule turned into a recovery.
+the best fall step among the other copies (`episode_length` = survived; earlier than the scripted
+one where every schedule tried hurt), the share of samples that survived, and the best (c, h); in total,
+how many scripted falls some schedule turned into a recovery.
 
 Open-loop schedules are a lower bound on what a feedback policy can do, so a push that no sample
 survives is not proven unrecoverable; a push that one survives is proven recoverable by this layer.
