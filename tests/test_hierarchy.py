@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from _hierarchy_fixtures import humanoid_cascade_inputs, humanoid_cascade_setup, reference_solve
-from wbqp_jax.formulation import Layout, residuals
+from wbqp_jax.formulation import Layout, Regularization, residuals
 from wbqp_jax.hierarchy import Formulation, Stack, level_problem, level_variables, solve_hierarchy, solve_weighted
 from wbqp_jax.qp.problem import Status
 from wbqp_jax.qp.solvers import InteriorPoint
@@ -191,10 +191,10 @@ def _to_f32(tree):
         lambda a: a.astype(jnp.float32) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, tree)
 
 
-def test_float32_cascade_solves_every_lane_near_float64(cascade):
-    """float32 defaults (`Stack.resolve`): on perturbed states in every contact mode all levels SOLVE, in a
-    few iterations (the float64 settings stalled the pinned levels at MAX_ITER in 42 % of GPU lanes), and
-    the torques agree with a float64 solve of the same settings (float32 rounding only)."""
+@pytest.fixture(scope="module")
+def perturbed(cascade):
+    """8 perturbed states (double, left, right, double support ×2) with random targets, and their float64
+    solves with float64's defaults."""
     rng = np.random.default_rng(3)
     n = 8
     qpos = np.tile(np.asarray(cascade.qpos0), (n, 1))
@@ -204,7 +204,14 @@ def test_float32_cascade_solves_every_lane_near_float64(cascade):
     offsets = {k: 0.3 * rng.standard_normal((n,) + v.shape) for k, v in cascade.offsets.items()}
     problems = jax.jit(jax.vmap(cascade.inputs))(jnp.asarray(qpos), jnp.asarray(qvel), jnp.asarray(actives),
                                                   jax.tree_util.tree_map(jnp.asarray, offsets))
-    s64 = jax.jit(jax.vmap(cascade.solve))(*problems)
+    return problems, jax.jit(jax.vmap(cascade.solve))(*problems)
+
+
+def test_float32_cascade_solves_every_lane_near_float64(cascade, perturbed):
+    """float32 defaults (`Stack.resolve`): on perturbed states in every contact mode all levels SOLVE, in a
+    few iterations (the float64 settings stalled the pinned levels at MAX_ITER in 42 % of GPU lanes), and
+    the torques agree with a float64 solve of the same settings (float32 rounding only)."""
+    problems, s64 = perturbed
     # float64 with the float32 stack settings: isolates float32 rounding from the settings' own effect
     # (the wider band and larger regularization move the final torques by up to ~50 % in double support,
     # where the regularization picks the feet's internal force split)
@@ -219,6 +226,25 @@ def test_float32_cascade_solves_every_lane_near_float64(cascade):
     err = np.max(np.abs(np.asarray(s32.tau, np.float64) - np.asarray(s64_same.tau)), axis=1)
     scale = 1.0 + np.max(np.abs(np.asarray(s64_same.tau)), axis=1)
     assert np.all(err <= 0.02 * scale), (err, scale)
+
+
+def test_float32_cascade_with_float64_regularization_matches_float64(cascade, perturbed):
+    """float64's regularization in float32 (what `WholeBodyController` runs, docs/float32.md): no level falls
+    back and the torques match float64's defaults to a few percent, where the float32 defaults are tens of
+    percent off (the regularization is in physical units). Pinned levels may end at MAX_ITER."""
+    problems, s64 = perturbed
+    R = Regularization
+    tight = dataclasses.replace(cascade.stack, reg=R(1e-5, 1e-5, 1e-5), reg_final=R(1e-4, 1e-4, 1e-4))
+    s32 = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(tight, t, tt, w)))(*_to_f32(problems))
+    assert not np.any(np.asarray(s32.fallback)) and np.all(np.isfinite(np.asarray(s32.tau)))
+    assert set(np.unique(np.asarray(s32.status)).tolist()) <= {Status.SOLVED, Status.MAX_ITER}
+    tau64 = np.asarray(s64.tau)
+    scale = 1.0 + np.max(np.abs(tau64), axis=1)
+    err = np.max(np.abs(np.asarray(s32.tau, np.float64) - tau64), axis=1) / scale
+    assert np.all(err <= 0.03), err
+    default32 = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(cascade.stack, t, tt, w)))(*_to_f32(problems))
+    err_default = np.max(np.abs(np.asarray(default32.tau, np.float64) - tau64), axis=1) / scale
+    assert np.median(err_default) > 5 * np.median(err)  # the documented trade: the default is far coarser
 
 
 def test_stack_defaults_resolve_per_dtype():

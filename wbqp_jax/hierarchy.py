@@ -109,7 +109,10 @@ class Stack:
       levels: K ≥ 1 levels, highest priority first; every name appears once.
       pin_tol: ε, the half-width of the band that pins higher levels' achieved accelerations (task units).
         Must exceed the solver's primal tolerance. `None`: 1e-5 in float64, 1e-2 in float32.
-      reg: regularization added at every level. `None`: 1e-5 (float64), 1e-3 (float32).
+      reg: regularization added at every level. `None`: 1e-5 (float64), 1e-3 (float32). In physical
+        units: the float32 default changes the torques by tens of percent against float64's (every level
+        SOLVED); float64's values in float32 agree to ~1 % but leave some pinned levels at MAX_ITER
+        (docs/float32.md).
       reg_final: added at the last level only (makes the final solution unique). `None`: 1e-4 / 1e-2.
       solver: `InteriorPoint(...)` or `ADMM(...)` settings for every level. In float32 an `InteriorPoint`
         whose `delta_min` is unset gets 1e-5 (see `resolve`).
