@@ -212,7 +212,7 @@ def main():
     if dtype == np.float64:
         solver, pin_tol = InteriorPoint(tol=args.tol, max_iter=args.max_iter), max(1e-5, 10 * args.tol)
     else:
-        # float32: the stack's float32 defaults (`Stack.resolve`: 1e-2 band, 1e-3 / 1e-2 regularization,
+        # float32: the stack's float32 defaults (`Stack.resolve`: 1e-2 band, 1e-5 / 1e-4 regularization,
         # δ_min 1e-5), the solver's float32 tolerances
         solver, pin_tol = InteriorPoint(max_iter=args.max_iter), None
     regs = {}

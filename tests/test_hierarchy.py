@@ -208,50 +208,46 @@ def perturbed(cascade):
 
 
 def test_float32_cascade_solves_every_lane_near_float64(cascade, perturbed):
-    """float32 defaults (`Stack.resolve`): on perturbed states in every contact mode all levels SOLVE, in a
-    few iterations (the float64 settings stalled the pinned levels at MAX_ITER in 42 % of GPU lanes), and
-    the torques agree with a float64 solve of the same settings (float32 rounding only)."""
+    """float32 defaults (`Stack.resolve`): on perturbed states in every contact mode all levels SOLVE in a
+    few iterations (float64's regularization with the former 1e-5 factor boost, or the solver's generic
+    δ floor, stalled the pinned levels at MAX_ITER), and the torques agree with float64's defaults to a
+    few percent (the wider float32 pin band) and with a float64 solve of the same settings to float32
+    rounding."""
     problems, s64 = perturbed
-    # float64 with the float32 stack settings: isolates float32 rounding from the settings' own effect
-    # (the wider band and larger regularization move the final torques by up to ~50 % in double support,
-    # where the regularization picks the feet's internal force split)
     same = dataclasses.replace(cascade.stack.resolve(np.float32), solver=cascade.stack.solver)
     s64_same = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(same, t, tt, w)))(*problems)
     s32 = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(cascade.stack, t, tt, w)))(*_to_f32(problems))
     assert s32.tau.dtype == jnp.float32
     assert np.all(np.asarray(s32.status) == Status.SOLVED), np.asarray(s32.status)
     assert not np.any(np.asarray(s32.fallback))
-    assert int(np.max(np.asarray(s32.iterations))) <= 25, np.asarray(s32.iterations)
+    assert int(np.max(np.asarray(s32.iterations))) <= 20, np.asarray(s32.iterations)
     assert np.all(np.asarray(s64.status) == Status.SOLVED) and np.all(np.asarray(s64_same.status) == Status.SOLVED)
-    err = np.max(np.abs(np.asarray(s32.tau, np.float64) - np.asarray(s64_same.tau)), axis=1)
-    scale = 1.0 + np.max(np.abs(np.asarray(s64_same.tau)), axis=1)
-    assert np.all(err <= 0.02 * scale), (err, scale)
+    tau32 = np.asarray(s32.tau, np.float64)
+    for ref, bound in ((np.asarray(s64_same.tau), 0.02), (np.asarray(s64.tau), 0.03)):
+        err = np.max(np.abs(tau32 - ref), axis=1) / (1.0 + np.max(np.abs(ref), axis=1))
+        assert np.all(err <= bound), (bound, err)
 
 
-def test_float32_cascade_with_float64_regularization_matches_float64(cascade, perturbed):
-    """float64's regularization in float32 (what `WholeBodyController` runs, docs/float32.md): no level falls
-    back and the torques match float64's defaults to a few percent, where the float32 defaults are tens of
-    percent off (the regularization is in physical units). Pinned levels may end at MAX_ITER."""
+def test_former_float32_regularization_moved_the_torques(cascade, perturbed):
+    """Why the regularization is float64's in float32 too (docs/float32.md): it is in physical units, and
+    the former float32 default (1e-3 / 1e-2) moved the torques by tens of percent against float64 (it
+    made the float32 controller fall to 15 N·s pushes), against a few percent with the default now."""
     problems, s64 = perturbed
     R = Regularization
-    tight = dataclasses.replace(cascade.stack, reg=R(1e-5, 1e-5, 1e-5), reg_final=R(1e-4, 1e-4, 1e-4))
-    s32 = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(tight, t, tt, w)))(*_to_f32(problems))
-    assert not np.any(np.asarray(s32.fallback)) and np.all(np.isfinite(np.asarray(s32.tau)))
-    assert set(np.unique(np.asarray(s32.status)).tolist()) <= {Status.SOLVED, Status.MAX_ITER}
+    wide = dataclasses.replace(cascade.stack, reg=R(1e-3, 1e-3, 1e-3), reg_final=R(1e-2, 1e-2, 1e-2))
+    s_wide = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(wide, t, tt, w)))(*_to_f32(problems))
+    assert np.all(np.asarray(s_wide.status) == Status.SOLVED)
     tau64 = np.asarray(s64.tau)
-    scale = 1.0 + np.max(np.abs(tau64), axis=1)
-    err = np.max(np.abs(np.asarray(s32.tau, np.float64) - tau64), axis=1) / scale
-    assert np.all(err <= 0.03), err
-    default32 = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(cascade.stack, t, tt, w)))(*_to_f32(problems))
-    err_default = np.max(np.abs(np.asarray(default32.tau, np.float64) - tau64), axis=1) / scale
-    assert np.median(err_default) > 5 * np.median(err)  # the documented trade: the default is far coarser
+    err = np.max(np.abs(np.asarray(s_wide.tau, np.float64) - tau64), axis=1) / (1.0 + np.max(np.abs(tau64), axis=1))
+    assert np.median(err) > 0.1, err
 
 
 def test_stack_defaults_resolve_per_dtype():
     st = Stack((("a",), ("b",)))
     s64, s32 = st.resolve(np.float64), st.resolve(np.float32)
     assert (s64.pin_tol, s32.pin_tol) == (1e-5, 1e-2)
-    assert s64.reg.tau == 1e-5 and s32.reg.tau == 1e-3 and s64.reg_final.tau == 1e-4 and s32.reg_final.tau == 1e-2
+    assert s64.reg == s32.reg == Regularization(1e-5, 1e-5, 1e-5)  # physical units: the same in both precisions
+    assert s64.reg_final == s32.reg_final == Regularization(1e-4, 1e-4, 1e-4)
     assert s64.solver.delta_min is None and s32.solver.delta_min == 1e-5
     assert not s64.warm_start and not s32.warm_start  # off by default (Stack.resolve docstring)
     explicit = Stack((("a",),), pin_tol=3e-3, solver=InteriorPoint(delta_min=1e-4)).resolve(np.float32)

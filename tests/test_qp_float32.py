@@ -97,14 +97,15 @@ def test_float32_default_ipm_solves_wbc_levels(wbc64):
     assert it.max() <= 2.5 * np.median(it) + 1, (form, np.median(it), it.max())
 
 
-def test_float32_normal_form_is_what_fails(wbc64):
-    """The normal-form step (AᵀA/δ added to P) is the float32 failure the Schur form fixes; it must
-    still never lie about it (only SOLVED or MAX_ITER, finite, SOLVED lanes accurate). Its stalled dual
-    residual creeps down slowly, so the failure is measured at 50 iterations (the Schur form needs ≤ 10)."""
+def test_float32_normal_form_solves_but_schur_is_faster(wbc64):
+    """The normal-form step (AᵀA/δ added to P) in float32: with the factor's 1e-5 diagonal boost it
+    stalled 8-22 % of these lanes at MAX_ITER (median 40-70 iterations); with 1e-6
+    (`interior_point.FLOAT32_BOOST`) it solves them, and the default Schur form stays the faster one."""
     form, qp, f_ref, _ = wbc64
     sub = jax.tree_util.tree_map(lambda a: a[:16], qp)
-    sol = _check_f32(form, sub, f_ref[:16], InteriorPoint(kkt="normal", max_iter=50), 0.0)
-    assert np.mean(np.asarray(sol.status) == Status.SOLVED) < 0.9  # documents the failure mode
+    normal = _check_f32(form, sub, f_ref[:16], InteriorPoint(kkt="normal", max_iter=50), 0.95)
+    schur = _check_f32(form, sub, f_ref[:16], InteriorPoint(max_iter=50), 1.0)
+    assert np.median(np.asarray(schur.iterations)) <= np.median(np.asarray(normal.iterations))
 
 
 def test_float32_wbc_batches_other_solvers(wbc64):

@@ -30,7 +30,7 @@ level is solved; the last level's rows are never pinned and get no pin rows), so
 primal-dual solution (`Stack.warm_start`, off by default: measured slower on the humanoid, see `Stack.resolve`).
 
 Precision. `Stack`'s `None` defaults (pin band, regularization, the interior point's δ floor) resolve per
-dtype when the stack is solved (`Stack.resolve`): float32 needs a wider band and more regularization.
+dtype when the stack is solved (`Stack.resolve`): float32 needs a wider band; the regularization is the same.
 
 Scaling. Each level QP is handed to the solver row-equilibrated (`formulation.scale_rows`: every row of
 `A` and `C` divided by its infinity norm) and in scaled variables `x̃ = x / D` (`formulation.scale_variables`,
@@ -101,6 +101,12 @@ class Formulation(enum.Enum):
     """x = (tau, qdd, F_s, λ) in the seed's order (110 nominally)."""
 
 
+DEFAULT_REG = Regularization(tau=1e-5, qdd=1e-5, lam=1e-5)
+"""`Stack.reg` when unset, in both precisions (weights of ½‖τ‖², ½‖q̈‖², ½‖λ‖² in physical units)."""
+DEFAULT_REG_FINAL = Regularization(tau=1e-4, qdd=1e-4, lam=1e-4)
+"""`Stack.reg_final` when unset: added on top at the last level."""
+
+
 @dataclasses.dataclass(frozen=True)
 class Stack:
     """A static priority stack: `levels[k]` is a tuple of task names (or task specs with a `name`).
@@ -109,11 +115,9 @@ class Stack:
       levels: K ≥ 1 levels, highest priority first; every name appears once.
       pin_tol: ε, the half-width of the band that pins higher levels' achieved accelerations (task units).
         Must exceed the solver's primal tolerance. `None`: 1e-5 in float64, 1e-2 in float32.
-      reg: regularization added at every level. `None`: 1e-5 (float64), 1e-3 (float32). In physical
-        units: the float32 default changes the torques by tens of percent against float64's (every level
-        SOLVED); float64's values in float32 agree to ~1 % but leave some pinned levels at MAX_ITER
-        (docs/float32.md).
-      reg_final: added at the last level only (makes the final solution unique). `None`: 1e-4 / 1e-2.
+      reg: regularization added at every level. `None`: 1e-5 (`DEFAULT_REG`, both precisions: it is in
+        physical units, and a larger one trades task accuracy for small torques, docs/float32.md).
+      reg_final: added at the last level only (makes the final solution unique). `None`: 1e-4.
       solver: `InteriorPoint(...)` or `ADMM(...)` settings for every level. In float32 an `InteriorPoint`
         whose `delta_min` is unset gets 1e-5 (see `resolve`).
       formulation: `Formulation.REDUCED` (default) or `Formulation.FULL`.
@@ -164,12 +168,17 @@ class Stack:
         """This stack with every `None` field set for `dtype` (what `solve_hierarchy` actually runs).
 
         float64: pin_tol 1e-5, reg 1e-5, reg_final 1e-4, the solver as given.
-        float32: pin_tol 1e-2, reg 1e-3, reg_final 1e-2, and `InteriorPoint.delta_min` 1e-5 unless set.
-        Why (H100 and CPU runs, benchmarks/RESULTS.md): with the float64 values, or with the solver's
-        generic float32 floor δ_min = 1e-3, the pinned lower levels of the humanoid's 4-level stack stalled
-        at MAX_ITER in 42 % of float32 lanes (complementarity stuck: the δ-regularized step cannot drive
-        the slacks of active pins to zero); the level QPs here are row- and variable-scaled, so δ_min =
-        1e-5 is safe and every lane solved in 5 / 5 / 7 / 9 iterations (mean). Warm starts (`warm_start`,
+        float32: pin_tol 1e-2, the same reg 1e-5 / reg_final 1e-4, and `InteriorPoint.delta_min` 1e-5
+        unless set. Why (H100 and CPU runs, benchmarks/RESULTS.md): with the solver's generic float32 floor
+        δ_min = 1e-3 the pinned lower levels of the humanoid's 4-level stack stalled at MAX_ITER in 42 % of
+        float32 lanes (complementarity stuck: the δ-regularized step cannot drive the slacks of active pins
+        to zero); the level QPs here are row- and variable-scaled, so δ_min = 1e-5 is safe. The
+        regularization is in physical units (N·m, N, m/s²), so it stays float64's: until 2026-12-17 float32
+        took 1e-3 / 1e-2, which moved the torques by 45 % (median) against float64 on perturbed states and
+        made the float32 controller fall to 15 N·s pushes; it had been needed only because the float32
+        factor's diagonal boost (1e-5 then, `interior_point.FLOAT32_BOOST` = 1e-6 now) stalled the pinned
+        levels at the smaller value. Now every lane solves in 7 / 6 / 8 / 8 iterations (mean; max 12) with
+        torques within 2 % of float64's. Warm starts (`warm_start`,
         off by default in both precisions): a start from the previous level (duals of other objective
         rows, slacks at other pins) stalled level 1 in 17 % of float32 lanes; in float64 it costs the
         last level most (benchmark states: 7, 7, 13, 20 iterations warm vs 7, 8, 14, 15 cold; the
@@ -180,14 +189,12 @@ class Stack:
         solver = self.solver
         if not is64 and isinstance(solver, InteriorPoint) and solver.delta_min is None:
             solver = dataclasses.replace(solver, delta_min=1e-5)
-        reg64, regf64 = Regularization(tau=1e-5, qdd=1e-5, lam=1e-5), Regularization(tau=1e-4, qdd=1e-4, lam=1e-4)
-        reg32, regf32 = Regularization(tau=1e-3, qdd=1e-3, lam=1e-3), Regularization(tau=1e-2, qdd=1e-2, lam=1e-2)
         pick = lambda v, a, b: v if v is not None else (a if is64 else b)  # noqa: E731
         return dataclasses.replace(
             self,
             pin_tol=pick(self.pin_tol, 1e-5, 1e-2),
-            reg=pick(self.reg, reg64, reg32),
-            reg_final=pick(self.reg_final, regf64, regf32),
+            reg=self.reg if self.reg is not None else DEFAULT_REG,
+            reg_final=self.reg_final if self.reg_final is not None else DEFAULT_REG_FINAL,
             solver=solver,
         )
 

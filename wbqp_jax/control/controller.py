@@ -261,9 +261,10 @@ class WholeBodyController:
             raise ValueError(f"levels must name 'angular_momentum' exactly when momentum=True; got momentum={momentum}, "
                              f"levels={levels}")
         solver = solver or default_solver(robot.m.body_mass.dtype)  # the MJX model's precision
-        # float64's regularization in both precisions: it weighs τ and λ in physical units, and Stack's wider
-        # float32 default (1e-3 / 1e-2) made the float32 controller fall to every 15 N·s push of the sweep
-        # (0 / 8 lanes vs 8 / 8 with these values; RESULTS.md "Float32 controller under pushes")
+        # float64's regularization in both precisions, set explicitly: it weighs τ and λ in physical units, and
+        # Stack's former float32 default (1e-3 / 1e-2) made the float32 controller fall to every 15 N·s push
+        # of the sweep (0 / 8 lanes vs 8 / 8 with these; RESULTS.md "Float32 controller under pushes").
+        # Stack's default is the same value now; the controller does not depend on it.
         stack = Stack(levels=levels, solver=solver, pin_tol=pin_tol, reg=CONTROLLER_REG, reg_final=CONTROLLER_REG_FINAL)
         q_stand = robot.keyframe_qpos() if q_stand is None else np.asarray(q_stand, float)
         from wbqp_jax.control.references import standing_geometry

@@ -78,6 +78,12 @@ class _Params:
 
 
 RUIZ_ITERS_F64 = 4
+FLOAT32_BOOST = 1e-6
+"""Relative diagonal boost of the float32 factors (≈ 8 unit roundoffs). Refinement is a fixed-point
+iteration with the boosted factor, so it contracts slowly along directions whose curvature is below
+boost · K_ii (small P next to barrier-heavy rows): with 1e-5, pinned WBC levels regularized by 1e-5
+stalled at MAX_ITER (Newton directions off, the gap stuck near 1e-3), with 1e-6 they solve in
+6-12 iterations (benchmarks/RESULTS.md, 2026-12-17 evening)."""
 
 
 def _params(cfg: InteriorPoint, dtype) -> _Params:
@@ -87,7 +93,7 @@ def _params(cfg: InteriorPoint, dtype) -> _Params:
         tol=tol, rtol=rtol,
         rho_min=cfg.rho_min if cfg.rho_min is not None else (1e-8 if is64 else 1e-6),
         delta_min=cfg.delta_min if cfg.delta_min is not None else (1e-8 if is64 else 1e-3),
-        boost=0.0 if is64 else 1e-5,
+        boost=0.0 if is64 else FLOAT32_BOOST,
         refine=cfg.refine if cfg.refine is not None else (0 if is64 else 2),
         floor=1e-30 if is64 else 1e-18,
         eps_inf=cfg.infeasibility_tol if is64 else max(cfg.infeasibility_tol, 1e-4),

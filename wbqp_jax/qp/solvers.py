@@ -67,7 +67,7 @@ class InteriorPoint:
         1e-6 / 1e-3 in float32: the step matrix holds AᵀA/δ and Jᵀ W⁻¹ J (W⁻¹ ≤ 1/δ) next to P + ρI,
         and its Cholesky factor must stay accurate in the working precision.
       refine: iterative-refinement steps per Newton solve (None → 0 in float64, 2 in float32, where
-        the factor also gets a 1e-5 relative diagonal boost that refinement removes).
+        the factor also gets a 1e-6 relative diagonal boost that refinement removes).
       infeasibility_tol: relative tolerance of the primal/dual infeasibility certificates.
       scaling: iterate on the Ruiz-equilibrated problem (as OSQP does; residuals, tolerances and
         status always refer to the original problem). 4 Ruiz sweeps in float64 (on the WBC levels
