@@ -191,6 +191,16 @@ def _to_f32(tree):
         lambda a: a.astype(jnp.float32) if jnp.issubdtype(jnp.asarray(a).dtype, jnp.floating) else a, tree)
 
 
+def _solve_batch(stack, problems):
+    return jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(stack, t, tt, w)))(*problems)
+
+
+def _tau_error(tau, ref):
+    """Per state: max |τ − τ_ref| relative to 1 + max |τ_ref|."""
+    tau, ref = np.asarray(tau, np.float64), np.asarray(ref)
+    return np.max(np.abs(tau - ref), axis=1) / (1.0 + np.max(np.abs(ref), axis=1))
+
+
 @pytest.fixture(scope="module")
 def perturbed(cascade):
     """8 perturbed states (double, left, right, double support ×2) with random targets, and their float64
@@ -215,16 +225,15 @@ def test_float32_cascade_solves_every_lane_near_float64(cascade, perturbed):
     rounding."""
     problems, s64 = perturbed
     same = dataclasses.replace(cascade.stack.resolve(np.float32), solver=cascade.stack.solver)
-    s64_same = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(same, t, tt, w)))(*problems)
-    s32 = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(cascade.stack, t, tt, w)))(*_to_f32(problems))
+    s64_same = _solve_batch(same, problems)
+    s32 = _solve_batch(cascade.stack, _to_f32(problems))
     assert s32.tau.dtype == jnp.float32
     assert np.all(np.asarray(s32.status) == Status.SOLVED), np.asarray(s32.status)
     assert not np.any(np.asarray(s32.fallback))
     assert int(np.max(np.asarray(s32.iterations))) <= 20, np.asarray(s32.iterations)
     assert np.all(np.asarray(s64.status) == Status.SOLVED) and np.all(np.asarray(s64_same.status) == Status.SOLVED)
-    tau32 = np.asarray(s32.tau, np.float64)
-    for ref, bound in ((np.asarray(s64_same.tau), 0.02), (np.asarray(s64.tau), 0.03)):
-        err = np.max(np.abs(tau32 - ref), axis=1) / (1.0 + np.max(np.abs(ref), axis=1))
+    for ref, bound in ((s64_same.tau, 0.02), (s64.tau, 0.03)):
+        err = _tau_error(s32.tau, ref)
         assert np.all(err <= bound), (bound, err)
 
 
@@ -235,10 +244,9 @@ def test_former_float32_regularization_moved_the_torques(cascade, perturbed):
     problems, s64 = perturbed
     R = Regularization
     wide = dataclasses.replace(cascade.stack, reg=R(1e-3, 1e-3, 1e-3), reg_final=R(1e-2, 1e-2, 1e-2))
-    s_wide = jax.jit(jax.vmap(lambda t, tt, w: solve_hierarchy(wide, t, tt, w)))(*_to_f32(problems))
+    s_wide = _solve_batch(wide, _to_f32(problems))
     assert np.all(np.asarray(s_wide.status) == Status.SOLVED)
-    tau64 = np.asarray(s64.tau)
-    err = np.max(np.abs(np.asarray(s_wide.tau, np.float64) - tau64), axis=1) / (1.0 + np.max(np.abs(tau64), axis=1))
+    err = _tau_error(s_wide.tau, s64.tau)
     assert np.median(err) > 0.1, err
 
 
