@@ -47,6 +47,8 @@ def parse():
     ap.add_argument("--max-iter", type=int, default=50,
                     help="solver iteration cap per level (the controller's float32 default is 20, "
                          "`control.controller.default_solver`)")
+    ap.add_argument("--cholesky", choices=["xla", "fused"], default="xla",
+                    help="factorization of the level solver (`InteriorPoint(cholesky=...)`; fused: GPU batches)")
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--peer-problems", type=int, default=20, help="states whose cascade each CPU peer solves")
     ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp"])
@@ -210,11 +212,12 @@ def main():
     dtype = np.float64 if args.dtype == "float64" else np.float32
     robot, tasks, levels = scenario()
     if dtype == np.float64:
-        solver, pin_tol = InteriorPoint(tol=args.tol, max_iter=args.max_iter), max(1e-5, 10 * args.tol)
+        solver = InteriorPoint(tol=args.tol, max_iter=args.max_iter, cholesky=args.cholesky)
+        pin_tol = max(1e-5, 10 * args.tol)
     else:
         # float32: the stack's float32 defaults (`Stack.resolve`: 1e-2 band, 1e-5 / 1e-4 regularization,
         # δ_min 1e-5), the solver's float32 tolerances
-        solver, pin_tol = InteriorPoint(max_iter=args.max_iter), None
+        solver, pin_tol = InteriorPoint(max_iter=args.max_iter, cholesky=args.cholesky), None
     regs = {}
     stack = Stack(levels, solver=solver, pin_tol=pin_tol, **regs)
     inputs = make_inputs(robot, tasks)
@@ -307,6 +310,7 @@ def main():
         print(json.dumps(peers))
 
     result = dict(hardware=hw, dtype=args.dtype, tol=args.tol, pin_tol=stack.resolve(dtype).pin_tol, max_iter=args.max_iter,
+                  cholesky=args.cholesky,
                   warm_start=stack.resolve(dtype).warm_start, batches=rows, peers=peers)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out + ".json", "w") as fh:
@@ -320,7 +324,8 @@ def markdown(r) -> str:
     hw = r["hardware"]
     lines = [
         f"Hardware: {hw['device']} ({hw['platform']}; CPU {hw['cpu']}, {hw['cores']} cores), jax {hw['jax']}, "
-        f"{r['dtype']}, tol {r['tol']}, pin_tol {r['pin_tol']}, max_iter {r.get('max_iter')}",
+        f"{r['dtype']}, tol {r['tol']}, pin_tol {r['pin_tol']}, max_iter {r.get('max_iter')}, "
+        f"cholesky {r.get('cholesky', 'xla')}",
         "",
         "| batch | compile solve (s) | compile tick (s) | inputs (ms) | cascade solve (ms) | tick (ms) | µs / lane | iterations / level (mean; max) | all SOLVED | fallback |",
         "|---|---|---|---|---|---|---|---|---|---|",

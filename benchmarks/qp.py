@@ -39,7 +39,8 @@ def parse():
     ap.add_argument("--forms", nargs="+", choices=["full", "reduced"], default=["full", "reduced"])
     ap.add_argument("--solvers", nargs="+", default=["ipm", "ipm_elim", "admm"],
                     help="ours: ipm (InteriorPoint), ipm_normal / ipm_schur (InteriorPoint(kkt=...)), "
-                         "ipm_elim (InteriorPoint(eliminate_equalities=True)), admm")
+                         "ipm_elim (InteriorPoint(eliminate_equalities=True)), "
+                         "ipm_fused (InteriorPoint(cholesky='fused'), for GPU batches), admm")
     ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp", "osqp", "clarabel", "qpax"])
     ap.add_argument("--tol", type=float, default=1e-6)
     ap.add_argument("--repeats", type=int, default=10)
@@ -84,6 +85,8 @@ def main():
             return InteriorPoint(tol=tol, rtol=rtol, kkt="normal")
         if name == "ipm_schur":   # the float32 step form, forced (float64 comparison)
             return InteriorPoint(tol=tol, rtol=rtol, kkt="schur")
+        if name == "ipm_fused":
+            return InteriorPoint(tol=tol, rtol=rtol, cholesky="fused")
         if name == "ipm_elim":
             return InteriorPoint(tol=tol, rtol=rtol, eliminate_equalities=True)
         if name == "admm":

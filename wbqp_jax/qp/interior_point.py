@@ -75,6 +75,7 @@ class _Params:
     eps_inf: float = static_field()
     schur: bool = static_field()      # factor the equality block by its Schur complement
     ruiz_iters: int = static_field()  # Ruiz equilibration sweeps
+    cholesky: str = static_field()    # factorization method (wbqp_jax.qp.cholesky)
 
 
 RUIZ_ITERS_F64 = 4
@@ -101,6 +102,7 @@ def _params(cfg: InteriorPoint, dtype) -> _Params:
         # Each sweep costs ~30 µs at batch 1 on XLA:CPU; in float64 on the WBC levels 3-4 sweeps
         # left the iteration counts of 10 unchanged (benchmarks/RESULTS.md). float32 keeps 10.
         ruiz_iters=RUIZ_ITERS_F64 if is64 else 10,
+        cholesky=cfg.cholesky,
     )
 
 
@@ -313,7 +315,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         # matrix recover the step. Like ρ and δ it changes only the step, never the fixed point.
         if prm.boost:
             Kp = Kp + jnp.diag(prm.boost * jnp.diag(Kp))
-        L = kkt.chol_factor(Kp)
+        L = kkt.chol_factor(Kp, prm.cholesky)
         if not prm.schur or me_it == 0:
             return L, None, None
         X = kkt.chol_solve(L, d.A.T)
@@ -321,7 +323,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         S = 0.5 * (S + S.T) + delta * jnp.eye(me_it, dtype=dtype)
         if prm.boost:
             S = S + jnp.diag(prm.boost * jnp.diag(S))
-        return L, X, kkt.chol_factor(S)
+        return L, X, kkt.chol_factor(S, prm.cholesky)
 
     def kkt_solve(F, delta, f1, f2):
         """(dx, dy) of K_p dx + Aᵀdy = f1, A dx − δ dy = f2 with the factor F."""

@@ -22,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wbqp_jax._pytree import pytree_dataclass
+from wbqp_jax.qp import cholesky
 from wbqp_jax.qp.problem import QP, Solution, Status
 
 HIGHEST = jax.lax.Precision.HIGHEST
@@ -366,12 +367,12 @@ def converged(r: Residuals, tol, rtol):
 # Dense factorizations.
 
 
-def chol_factor(M):
-    return jnp.linalg.cholesky(M, symmetrize_input=False)
+def chol_factor(M, method: str = "xla") -> cholesky.Factor:
+    return cholesky.factor(M, method)
 
 
-def chol_solve(L, r):
-    return jax.scipy.linalg.cho_solve((L, True), r)
+def chol_solve(F: cholesky.Factor, r):
+    return cholesky.solve(F, r)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -79,6 +79,10 @@ class InteriorPoint:
         rank-deficient `A` returns `NUMERICAL_ERROR` with this option: use the default then).
       kkt: `"normal"` or `"schur"` (see above); None → "normal" in float64, "schur" in float32.
         Both solve the same regularized Newton system, so the iterates agree up to rounding.
+      cholesky: how the step matrices are factored (`wbqp_jax.qp.cholesky`): `"xla"` (LAPACK on the
+        CPU, cuSOLVER / cuBLAS batched kernels on a GPU) or `"fused"` (one Pallas kernel per lane
+        that factors and inverts in registers, solves by matrix products; meant for large `vmap`
+        batches on a GPU; off the GPU it runs interpreted and is slow). Same iterates up to rounding.
 
     float32 guarantees (tests/test_qp_float32.py): every matrix product runs at HIGHEST precision
     (TF32 on GPUs breaks the step), slacks and duals are floored at 1e-18, a lane that has converged
@@ -98,12 +102,15 @@ class InteriorPoint:
     scaling: bool = True
     eliminate_equalities: bool = False
     kkt: str | None = None
+    cholesky: str = "xla"
 
     def __post_init__(self):
         _check_positive(self, "max_iter", "rho_init", "delta_init", "infeasibility_tol")
         _check_optional_positive(self, "tol", "rtol", "rho_min", "delta_min", "refine")
         if self.kkt not in (None, "normal", "schur"):
             raise ValueError(f"InteriorPoint(kkt={self.kkt!r}) must be None, 'normal' or 'schur'.")
+        if self.cholesky not in ("xla", "fused"):
+            raise ValueError(f"InteriorPoint(cholesky={self.cholesky!r}) must be 'xla' or 'fused'.")
 
 
 @dataclasses.dataclass(frozen=True)
