@@ -6,8 +6,8 @@ Two methods, the same contract (`factor(M, method)` then `solve(F, r)`, F a `Fac
   there is at batch 1. Under `vmap` on a GPU it lowers to cuSOLVER's batched potrf and cuBLAS'
   batched trsm, which run a 68-square factor per lane far below the card's bandwidth.
 - ``"fused"``: one Pallas (Triton) kernel per matrix that keeps the whole matrix in registers,
-  factors it right-looking (one rank-1 update per column) and inverts the factor by forward
-  substitution in the same kernel, returning W = L⁻¹. A solve is then two matrix products,
+  factors it right-looking (one rank-1 update per column) and builds W = L⁻¹ in the same sweep,
+  returning W. A solve is then two matrix products,
   x = Wᵀ (W r), which batch well on a GPU. Under `vmap` the kernel's grid gets one program per lane.
   Triton blocks are powers of two, so M is padded with an identity block to the next one (68 → 128).
   Off the GPU the kernel runs in Pallas' interpreter (slow; it exists so the CPU tests can check it).
@@ -71,11 +71,15 @@ def _padded(n: int) -> int:
 
 
 def _warps(N: int) -> int:
-    # Two N-square float32 blocks live in registers; 8 warps give ≤ 64 registers a thread at N = 128.
+    # Two N-square blocks (A and W) live in registers; 8 warps give 64 float32 registers a thread
+    # for them at N = 128.
     return 4 if N <= 32 else (8 if N <= 128 else 16)
 
 
 def _kernel(m_ref, w_ref):
+    """W = L⁻¹ in one sweep: L = L_1 ⋯ L_N, where L_k is the identity with column k replaced by
+    column k of L, so W = L_N⁻¹ ⋯ L_1⁻¹ is built by applying each L_k⁻¹ to the rows of W as soon as
+    the right-looking factorization produces that column (N dependent steps, not 2N)."""
     A = m_ref[...]
     N = A.shape[0]
     zero = jnp.zeros((), A.dtype)
@@ -83,29 +87,22 @@ def _kernel(m_ref, w_ref):
     col = lax.broadcasted_iota(jnp.int32, (N, N), 1)
     idx = lax.broadcasted_iota(jnp.int32, (N,), 0)
 
-    # Registers cannot be indexed by a traced k, so column k is read by a masked reduction (N² work,
-    # the same order as the rank-1 update it feeds).
-    def chol_step(k, A):
+    # Registers cannot be indexed by a traced k, so column k of A and row k of W are read by masked
+    # reductions (N² work, the order of the rank-1 updates they feed).
+    def step(k, AW):
+        A, W = AW
         a = jnp.sum(jnp.where(col == k, A, zero), axis=1)           # A[:, k]
+        w = jnp.sum(jnp.where(row == k, W, zero), axis=0)           # W[k, :]
         pivot = jnp.sum(jnp.where(idx == k, a, zero))
-        lk = jnp.where(idx >= k, a * lax.rsqrt(pivot), zero)         # L[:, k]
-        t = jnp.where(idx > k, lk, zero)
+        inv_d = lax.rsqrt(pivot)
+        t = jnp.where(idx > k, a * inv_d, zero)                     # L[k+1:, k]
         A = A - t[:, None] * t[None, :]
-        return jnp.where(col == k, lk[:, None], A)
+        wk = w * inv_d                                              # row k of L_k⁻¹ W
+        W = jnp.where(row == k, wk[None, :], W - t[:, None] * wk[None, :])
+        return A, W
 
-    A = lax.fori_loop(0, N, chol_step, A)
-    L = jnp.where(col <= row, A, zero)
-
-    # Rows of W = L⁻¹ by forward substitution: W[k] = (e_k − Σ_{j<k} L[k, j] W[j]) / L[k, k].
-    def inv_step(k, W):
-        lrow = jnp.sum(jnp.where(row == k, L, zero), axis=0)        # L[k, :]
-        lkk = jnp.sum(jnp.where(idx == k, lrow, zero))
-        lower = jnp.where(idx < k, lrow, zero)
-        acc = jnp.sum(lower[:, None] * W, axis=0)
-        wk = (jnp.where(idx == k, 1.0, 0.0).astype(A.dtype) - acc) / lkk
-        return jnp.where(row == k, wk[None, :], W)
-
-    w_ref[...] = lax.fori_loop(0, N, inv_step, jnp.zeros_like(L))
+    W0 = jnp.where(row == col, jnp.ones((), A.dtype), zero)
+    w_ref[...] = lax.fori_loop(0, N, step, (A, W0))[1]
 
 
 def _inverse_factor(M: jax.Array, num_warps: int | None = None) -> jax.Array:
