@@ -72,11 +72,17 @@ def main():
         R = rng.standard_normal((args.batch, n, args.rhs)).astype(args.dtype)
         ref = np.linalg.solve(M.astype(np.float64), R.astype(np.float64))
         Mj, rj, Rj = (jax.device_put(jnp.asarray(a), dev) for a in (M, r, R))
-        variants = [("xla", None)] + [("fused", w) for w in args.warps]
+        # xla+inv: cuSOLVER's factor, one triangular inversion, then solves by products (isolates
+        # what the batched triangular solves cost)
+        variants = [("xla", None), ("xla+inv", None)] + [("fused", w) for w in args.warps]
         for method, warps in variants:
             def one(M, r, R, method=method, warps=warps):
                 if method == "xla":
                     F = cholesky.factor(M, "xla")
+                elif method == "xla+inv":
+                    L = cholesky.factor(M, "xla").T
+                    W = jax.scipy.linalg.solve_triangular(L, jnp.eye(n, dtype=M.dtype), lower=True)
+                    F = cholesky.Factor(W, "fused")
                 else:
                     F = cholesky.Factor(cholesky._inverse_factor(M, warps), "fused")
                 return cholesky.solve(F, r), cholesky.solve(F, R)
@@ -92,7 +98,7 @@ def main():
             row = dict(n=n, method=method, warps=warps, compile_s=compile_s, ms=1e3 * t,
                        us_per_lane=1e6 * t / args.batch, rel_err=err)
             rows.append(row)
-            print(f"n {n:4d} {method:5s} warps {str(warps):4s}  {1e3 * t:8.3f} ms  {1e6 * t / args.batch:7.3f} µs/lane  "
+            print(f"n {n:4d} {method:7s} warps {str(warps):4s}  {1e3 * t:8.3f} ms  {1e6 * t / args.batch:7.3f} µs/lane  "
                   f"err {err:.1e}  (compile {compile_s:.1f} s)", flush=True)
     with open(args.out + ".json", "w") as fh:
         json.dump(dict(device=dev.device_kind, jax=jax.__version__, dtype=args.dtype, batch=args.batch,
