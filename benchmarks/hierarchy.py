@@ -53,6 +53,9 @@ def parse():
     ap.add_argument("--peer-problems", type=int, default=20, help="states whose cascade each CPU peer solves")
     ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp"])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--profile", default=None,
+                    help="directory: trace one cascade solve at the last batch size with jax.profiler "
+                         "(perfetto JSON; summarize with benchmarks/trace_summary.py)")
     ap.add_argument("--out", default="benchmarks/out/hierarchy", help="output prefix: PREFIX.json and PREFIX.md")
     a = ap.parse_args()
     if a.quick:
@@ -275,6 +278,9 @@ def main():
                 row[f"{label}_solved"] = bool(np.all(np.asarray(s_v.status) == Status.SOLVED))
         rows.append(row)
         print(json.dumps(row))
+    if args.profile:
+        with jax.profiler.trace(args.profile, create_perfetto_trace=True):
+            jax.block_until_ready(f_solve(*probs))
 
     peers = {}
     if args.peers and dtype == np.float64:
