@@ -1,9 +1,11 @@
 """Batched factor-and-solve of the interior point's step matrices: `cholesky="xla"` against `"fused"`.
 
-One call = factor a batch of SPD matrices (the sizes of the WBC levels' K_p and Schur matrices) and
-solve with one vector and with an n × m right-hand side (X = K_p⁻¹Aᵀ in the Schur step), under
-`jit(vmap)`. The fused kernel is also swept over Triton's `num_warps`. Reports the median time per
-batch and per lane, and the worst relative error against a float64 NumPy solve.
+Three timings per method under `jit(vmap)`, each the median of `--repeats` calls: factor a batch of SPD
+matrices (the sizes of the WBC levels' K_p and Schur matrices), one vector solve (from `--chain` dependent
+solves in one call, as refinement makes them), and one solve with an n × m right-hand side (X = K_p⁻¹Aᵀ
+in the Schur step). Methods: xla (cuSOLVER/cuBLAS), xla+inv and fused+mm (solves by products after
+either factor), and fused (the solve kernel for vectors) swept over Triton's `num_warps`. The error is
+the worst relative one of the matrix solve against a float64 NumPy solve.
 
     python benchmarks/cholesky.py --batch 4096 --sizes 68 110 --dtype float32 --out benchmarks/out/cholesky
 """
@@ -25,6 +27,7 @@ def parse():
     ap.add_argument("--rhs", type=int, default=40, help="columns of the matrix right-hand side")
     ap.add_argument("--dtype", choices=["float32", "float64"], default="float32")
     ap.add_argument("--warps", type=int, nargs="*", default=[4, 8, 16], help="num_warps of the fused kernel")
+    ap.add_argument("--chain", type=int, default=8, help="dependent vector solves per timed call")
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--out", default="benchmarks/out/cholesky", help="output prefix: PREFIX.json")
     return ap.parse_args()
@@ -35,6 +38,34 @@ def spd_batch(rng, batch, n, dtype, cond=1e4):
     Q, _ = np.linalg.qr(rng.standard_normal((batch, n, n)))
     ev = np.logspace(0, np.log10(cond), n)
     return ((Q * ev[None, None, :]) @ Q.transpose(0, 2, 1)).astype(dtype)
+
+
+def make_factor(cholesky, M, method, warps):
+    import jax
+    import jax.numpy as jnp
+
+    if method == "xla":
+        return cholesky.factor(M, "xla")
+    if method == "xla+inv":
+        L = cholesky.factor(M, "xla").T
+        W = jax.scipy.linalg.solve_triangular(L, jnp.eye(M.shape[-1], dtype=M.dtype), lower=True)
+        return cholesky.Factor(W, "fused", M.shape[-1])
+    if method == "fused+mm":
+        return cholesky.factor(M, "fused")
+    return cholesky.Factor(cholesky._inverse_factor(M, warps), "fused", M.shape[-1])
+
+
+def solver_of(cholesky, method):
+    return cholesky.product_solve if method in ("xla+inv", "fused+mm") else cholesky.solve
+
+
+def chained_solves(cholesky, F, r, method, chain):
+    """`chain` dependent vector solves (as refinement makes them), so one call times many."""
+    solve = solver_of(cholesky, method)
+    x = solve(F, r)
+    for _ in range(chain - 1):
+        x = solve(F, r + 1e-3 * x)
+    return x
 
 
 def timed(f, *args, repeats):
@@ -74,32 +105,30 @@ def main():
         Mj, rj, Rj = (jax.device_put(jnp.asarray(a), dev) for a in (M, r, R))
         # xla+inv: cuSOLVER's factor, one triangular inversion, then solves by products (isolates
         # what the batched triangular solves cost)
-        variants = [("xla", None), ("xla+inv", None)] + [("fused", w) for w in args.warps]
+        # fused+mm: the fused factor with the vector solved by products instead of the solve kernel
+        variants = ([("xla", None), ("xla+inv", None), ("fused+mm", None)]
+                    + [("fused", w) for w in args.warps])
         for method, warps in variants:
-            def one(M, r, R, method=method, warps=warps):
-                if method == "xla":
-                    F = cholesky.factor(M, "xla")
-                elif method == "xla+inv":
-                    L = cholesky.factor(M, "xla").T
-                    W = jax.scipy.linalg.solve_triangular(L, jnp.eye(n, dtype=M.dtype), lower=True)
-                    F = cholesky.Factor(W, "fused")
-                else:
-                    F = cholesky.Factor(cholesky._inverse_factor(M, warps), "fused")
-                return cholesky.solve(F, r), cholesky.solve(F, R)
-
-            f = jax.jit(jax.vmap(one))
+            fac = jax.jit(jax.vmap(lambda M, method=method, warps=warps: make_factor(cholesky, M, method, warps)))
+            vsolve = jax.jit(jax.vmap(lambda F, r, method=method: chained_solves(cholesky, F, r, method, args.chain)))
+            msolve = jax.jit(jax.vmap(lambda F, R, method=method: solver_of(cholesky, method)(F, R)))
             try:
-                compile_s, t = timed(f, Mj, rj, Rj, repeats=args.repeats)
-                X = np.asarray(f(Mj, rj, Rj)[1], np.float64)
+                c_f, t_f = timed(fac, Mj, repeats=args.repeats)
+                F = fac(Mj)
+                c_v, t_v = timed(vsolve, F, rj, repeats=args.repeats)
+                c_m, t_m = timed(msolve, F, Rj, repeats=args.repeats)
+                X = np.asarray(msolve(F, Rj), np.float64)
                 err = float(np.max(np.abs(X - ref)) / np.max(np.abs(ref)))
             except Exception as e:  # a kernel that does not compile for this size is a result too
                 print(f"n {n} {method} warps {warps}: failed: {type(e).__name__}: {str(e)[:300]}", flush=True)
                 continue
-            row = dict(n=n, method=method, warps=warps, compile_s=compile_s, ms=1e3 * t,
-                       us_per_lane=1e6 * t / args.batch, rel_err=err)
+            row = dict(n=n, method=method, warps=warps, factor_ms=1e3 * t_f,
+                       vector_solve_ms=1e3 * t_v / args.chain, matrix_solve_ms=1e3 * t_m, rel_err=err,
+                       compile_s=c_f + c_v + c_m)
             rows.append(row)
-            print(f"n {n:4d} {method:7s} warps {str(warps):4s}  {1e3 * t:8.3f} ms  {1e6 * t / args.batch:7.3f} µs/lane  "
-                  f"err {err:.1e}  (compile {compile_s:.1f} s)", flush=True)
+            print(f"n {n:4d} {method:8s} warps {str(warps):4s}  factor {1e3 * t_f:7.3f} ms  "
+                  f"vector solve {1e3 * t_v / args.chain:7.3f} ms  {args.rhs}-column solve {1e3 * t_m:7.3f} ms  "
+                  f"err {err:.1e}  (compile {c_f + c_v + c_m:.1f} s)", flush=True)
     with open(args.out + ".json", "w") as fh:
         json.dump(dict(device=dev.device_kind, jax=jax.__version__, dtype=args.dtype, batch=args.batch,
                        rhs=args.rhs, rows=rows), fh, indent=1)

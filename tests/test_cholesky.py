@@ -42,7 +42,7 @@ def test_fused_factor_is_the_inverse_cholesky_factor():
     M = _spd(np.random.default_rng(0), 1, 12, 1e2)[0]
     F = cholesky.factor(jnp.asarray(M), "fused")
     assert F.method == "fused"
-    np.testing.assert_allclose(np.asarray(F.T), np.linalg.inv(np.linalg.cholesky(M)), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(F.inverse), np.linalg.inv(np.linalg.cholesky(M)), atol=1e-12)
 
 
 def test_not_positive_definite_gives_nan_not_garbage():

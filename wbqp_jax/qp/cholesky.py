@@ -8,7 +8,8 @@ Two methods, the same contract (`factor(M, method)` then `solve(F, r)`, F a `Fac
 - ``"fused"``: one Pallas (Triton) kernel per matrix that keeps the whole matrix in registers,
   factors it right-looking (one rank-1 update per column) and builds W = L⁻¹ in the same sweep,
   returning W. A solve is then two matrix products,
-  x = Wᵀ (W r), which batch well on a GPU. Under `vmap` the kernel's grid gets one program per lane.
+  x = Wᵀ (W r): a second small kernel for a vector (W read once, on chip), two batched matrix
+  products for a matrix. Under `vmap` each kernel's grid gets one program per lane.
   Triton blocks are powers of two, so M is padded with an identity block to the next one (68 → 128).
   Off the GPU the kernel runs in Pallas' interpreter (slow; it exists so the CPU tests can check it).
 
@@ -34,10 +35,17 @@ HIGHEST = lax.Precision.HIGHEST
 
 @pytree_dataclass
 class Factor:
-    """A factor of an SPD matrix M: its lower Cholesky factor L ("xla") or W = L⁻¹ ("fused")."""
+    """A factor of an n-square SPD matrix M: its lower Cholesky factor L ("xla"), or W = L⁻¹ padded
+    to the kernel's power-of-two size with an identity block ("fused")."""
 
     T: jax.Array
     method: str = static_field()
+    n: int = static_field()
+
+    @property
+    def inverse(self) -> jax.Array:
+        """L⁻¹ (n × n) of a fused factor."""
+        return self.T[: self.n, : self.n]
 
 
 def check_method(method: str) -> str:
@@ -49,16 +57,29 @@ def check_method(method: str) -> str:
 def factor(M: jax.Array, method: str = "xla") -> Factor:
     """Factor the symmetric positive definite M (only its lower triangle is read)."""
     check_method(method)
-    if method == "xla" or M.shape[-1] == 0:
-        return Factor(jnp.linalg.cholesky(M, symmetrize_input=False), "xla")
-    return Factor(_inverse_factor(M), "fused")
+    n = M.shape[-1]
+    if method == "xla" or n == 0:
+        return Factor(jnp.linalg.cholesky(M, symmetrize_input=False), "xla", n)
+    return Factor(_inverse_factor(M), "fused", n)
 
 
 def solve(F: Factor, r: jax.Array) -> jax.Array:
-    """M⁻¹ r for a vector or a matrix r."""
+    """M⁻¹ r for a vector or a matrix r.
+
+    Fused factors solve a vector in a second kernel (Wᵀ(W r) with W read once, on chip) and a matrix
+    by two batched products (its columns share W)."""
     if F.method == "xla":
         return jax.scipy.linalg.cho_solve((F.T, True), r)
-    W = F.T
+    if r.ndim == 1:
+        N = F.T.shape[-1]
+        rp = jnp.zeros(N, r.dtype).at[: F.n].set(r) if N != F.n else r
+        return _pallas_solve(N, F.T.dtype, jax.default_backend() != "gpu")(F.T, rp)[: F.n]
+    return product_solve(F, r)
+
+
+def product_solve(F: Factor, r: jax.Array) -> jax.Array:
+    """M⁻¹ r = Wᵀ(W r) of a fused factor by two XLA matrix products."""
+    W = F.inverse
     return jnp.matmul(W.T, jnp.matmul(W, r, precision=HIGHEST), precision=HIGHEST)
 
 
@@ -105,12 +126,33 @@ def _kernel(m_ref, w_ref):
     w_ref[...] = lax.fori_loop(0, N, step, (A, W0))[1]
 
 
+def _solve_kernel(w_ref, r_ref, x_ref):
+    # Elementwise products and reductions only: a Triton dot would round float32 to TF32.
+    W = w_ref[...]
+    y = jnp.sum(W * r_ref[...][None, :], axis=1)          # W r
+    x_ref[...] = jnp.sum(W * y[:, None], axis=0)          # Wᵀ y
+
+
 def _inverse_factor(M: jax.Array, num_warps: int | None = None) -> jax.Array:
+    """W = L⁻¹ of M padded to the next power of two with an identity block (N × N)."""
     n = M.shape[-1]
     N = _padded(n)
     Mp = jnp.eye(N, dtype=M.dtype).at[:n, :n].set(M) if N != n else M
-    W = _pallas(N, M.dtype, jax.default_backend() != "gpu", num_warps or _warps(N))(Mp)
-    return W[:n, :n]
+    return _pallas(N, M.dtype, jax.default_backend() != "gpu", num_warps or _warps(N))(Mp)
+
+
+@functools.lru_cache(maxsize=None)
+def _pallas_solve(N: int, dtype, interpret: bool):
+    from jax.experimental import pallas as pl
+
+    params = {}
+    if not interpret:
+        from jax.experimental.pallas import triton as plt
+
+        params["compiler_params"] = plt.CompilerParams(num_warps=_warps(N))
+    return pl.pallas_call(
+        _solve_kernel, out_shape=jax.ShapeDtypeStruct((N,), dtype), interpret=interpret, **params
+    )
 
 
 @functools.lru_cache(maxsize=None)
