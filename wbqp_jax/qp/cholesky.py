@@ -7,9 +7,8 @@ Two methods, the same contract (`factor(M, method)` then `solve(F, r)`, F a `Fac
   batched trsm, which run a 68-square factor per lane far below the card's bandwidth.
 - ``"fused"``: one Pallas (Triton) kernel per matrix that keeps the whole matrix in registers,
   factors it right-looking (one rank-1 update per column) and builds W = L⁻¹ in the same sweep,
-  returning W. A solve is then two matrix products,
-  x = Wᵀ (W r): a second small kernel for a vector (W read once, on chip), two batched matrix
-  products for a matrix. Under `vmap` each kernel's grid gets one program per lane.
+  returning W. A solve is x = Wᵀ (W r): a second small kernel for a vector (W read once, on chip),
+  two batched matrix products for a matrix. Under `vmap` each kernel's grid gets one program per lane.
   Triton blocks are powers of two, so M is padded with an identity block to the next one (68 → 128).
   Off the GPU the kernel runs in Pallas' interpreter (slow; it exists so the CPU tests can check it).
 
@@ -142,21 +141,7 @@ def _inverse_factor(M: jax.Array, num_warps: int | None = None) -> jax.Array:
 
 
 @functools.lru_cache(maxsize=None)
-def _pallas_solve(N: int, dtype, interpret: bool):
-    from jax.experimental import pallas as pl
-
-    params = {}
-    if not interpret:
-        from jax.experimental.pallas import triton as plt
-
-        params["compiler_params"] = plt.CompilerParams(num_warps=_warps(N))
-    return pl.pallas_call(
-        _solve_kernel, out_shape=jax.ShapeDtypeStruct((N,), dtype), interpret=interpret, **params
-    )
-
-
-@functools.lru_cache(maxsize=None)
-def _pallas(N: int, dtype, interpret: bool, num_warps: int):
+def _call(kernel, out_shape: tuple, dtype, interpret: bool, num_warps: int):
     from jax.experimental import pallas as pl
 
     params = {}
@@ -164,6 +149,12 @@ def _pallas(N: int, dtype, interpret: bool, num_warps: int):
         from jax.experimental.pallas import triton as plt
 
         params["compiler_params"] = plt.CompilerParams(num_warps=num_warps)
-    return pl.pallas_call(
-        _kernel, out_shape=jax.ShapeDtypeStruct((N, N), dtype), interpret=interpret, **params
-    )
+    return pl.pallas_call(kernel, out_shape=jax.ShapeDtypeStruct(out_shape, dtype), interpret=interpret, **params)
+
+
+def _pallas(N: int, dtype, interpret: bool, num_warps: int):
+    return _call(_kernel, (N, N), dtype, interpret, num_warps)
+
+
+def _pallas_solve(N: int, dtype, interpret: bool):
+    return _call(_solve_kernel, (N,), dtype, interpret, _warps(N))
