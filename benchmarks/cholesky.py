@@ -23,8 +23,8 @@ import numpy as np
 def parse():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batch", type=int, default=4096)
-    ap.add_argument("--sizes", type=int, nargs="+", default=[40, 68, 110])
-    ap.add_argument("--rhs", type=int, default=40, help="columns of the matrix right-hand side")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[6, 68, 110])
+    ap.add_argument("--rhs", type=int, default=6, help="columns of the matrix right-hand side (m_eq of the WBC levels: 6)")
     ap.add_argument("--dtype", choices=["float32", "float64"], default="float32")
     ap.add_argument("--warps", type=int, nargs="*", default=[4, 8, 16], help="num_warps of the fused kernel")
     ap.add_argument("--chain", type=int, default=8, help="dependent vector solves per timed call")
