@@ -96,10 +96,11 @@ def _warps(N: int) -> int:
     return 4 if N <= 32 else (8 if N <= 128 else 16)
 
 
-def _kernel(m_ref, w_ref):
-    """W = L⁻¹ in one sweep: L = L_1 ⋯ L_N, where L_k is the identity with column k replaced by
-    column k of L, so W = L_N⁻¹ ⋯ L_1⁻¹ is built by applying each L_k⁻¹ to the rows of W as soon as
-    the right-looking factorization produces that column (N dependent steps, not 2N)."""
+def _kernel(m_ref, w_ref, *, n: int):
+    """W = L⁻¹ in one sweep: L = L_1 ⋯ L_n, where L_k is the identity with column k replaced by
+    column k of L, so W = L_n⁻¹ ⋯ L_1⁻¹ is built by applying each L_k⁻¹ to the rows of W as soon as
+    the right-looking factorization produces that column (n dependent steps, not 2n). The padding
+    block is the identity and never touched, so the sweep stops at the true size n."""
     A = m_ref[...]
     N = A.shape[0]
     zero = jnp.zeros((), A.dtype)
@@ -122,7 +123,7 @@ def _kernel(m_ref, w_ref):
         return A, W
 
     W0 = jnp.where(row == col, jnp.ones((), A.dtype), zero)
-    w_ref[...] = lax.fori_loop(0, N, step, (A, W0))[1]
+    w_ref[...] = lax.fori_loop(0, n, step, (A, W0))[1]
 
 
 def _solve_kernel(w_ref, r_ref, x_ref):
@@ -137,10 +138,9 @@ def _inverse_factor(M: jax.Array, num_warps: int | None = None) -> jax.Array:
     n = M.shape[-1]
     N = _padded(n)
     Mp = jnp.eye(N, dtype=M.dtype).at[:n, :n].set(M) if N != n else M
-    return _pallas(N, M.dtype, jax.default_backend() != "gpu", num_warps or _warps(N))(Mp)
+    return _pallas(n, N, M.dtype, jax.default_backend() != "gpu", num_warps or _warps(N))(Mp)
 
 
-@functools.lru_cache(maxsize=None)
 def _call(kernel, out_shape: tuple, dtype, interpret: bool, num_warps: int):
     from jax.experimental import pallas as pl
 
@@ -152,9 +152,11 @@ def _call(kernel, out_shape: tuple, dtype, interpret: bool, num_warps: int):
     return pl.pallas_call(kernel, out_shape=jax.ShapeDtypeStruct(out_shape, dtype), interpret=interpret, **params)
 
 
-def _pallas(N: int, dtype, interpret: bool, num_warps: int):
-    return _call(_kernel, (N, N), dtype, interpret, num_warps)
+@functools.lru_cache(maxsize=None)
+def _pallas(n: int, N: int, dtype, interpret: bool, num_warps: int):
+    return _call(functools.partial(_kernel, n=n), (N, N), dtype, interpret, num_warps)
 
 
+@functools.lru_cache(maxsize=None)
 def _pallas_solve(N: int, dtype, interpret: bool):
     return _call(_solve_kernel, (N,), dtype, interpret, _warps(N))
