@@ -81,8 +81,9 @@ class InteriorPoint:
         Both solve the same regularized Newton system, so the iterates agree up to rounding.
       cholesky: how the step matrices are factored (`wbqp_jax.qp.cholesky`): `"xla"` (LAPACK on the
         CPU, cuSOLVER / cuBLAS batched kernels on a GPU) or `"fused"` (one Pallas kernel per lane
-        that factors and inverts in registers, solves by matrix products; meant for large `vmap`
-        batches on a GPU; off the GPU it runs interpreted and is slow). Same iterates up to rounding.
+        that factors and inverts in registers, a second one per vector solve, matrix products for
+        matrix right-hand sides; meant for large `vmap` batches on a GPU; off the GPU it runs
+        interpreted and is slow). Same iterates up to rounding; its GPU speed is not yet measured.
 
     float32 guarantees (tests/test_qp_float32.py): every matrix product runs at HIGHEST precision
     (TF32 on GPUs breaks the step), slacks and duals are floored at 1e-18, a lane that has converged
