@@ -91,8 +91,8 @@ def _padded(n: int) -> int:
 
 
 def _warps(N: int) -> int:
-    # Two N-square blocks (A and W) live in registers; 8 warps give 64 float32 registers a thread
-    # for them at N = 128.
+    # Two N-square blocks (A and W) live in registers: at N = 128 that is 128 float32 registers a
+    # thread with 8 warps (of 255), 64 with 16. Untuned: benchmarks/cholesky.py sweeps num_warps.
     return 4 if N <= 32 else (8 if N <= 128 else 16)
 
 
