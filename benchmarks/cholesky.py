@@ -14,10 +14,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import time
 
 import numpy as np
+
+from hierarchy import timed  # this folder is on the path when the script runs
 
 
 def parse():
@@ -68,20 +68,6 @@ def chained_solves(cholesky, F, r, method, chain):
     return x
 
 
-def timed(f, *args, repeats):
-    import jax
-
-    t0 = time.perf_counter()
-    jax.block_until_ready(f(*args))
-    compile_s = time.perf_counter() - t0
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(*args))
-        ts.append(time.perf_counter() - t0)
-    return compile_s, statistics.median(ts)
-
-
 def main():
     args = parse()
     import jax
@@ -113,21 +99,19 @@ def main():
             vsolve = jax.jit(jax.vmap(lambda F, r, method=method: chained_solves(cholesky, F, r, method, args.chain)))
             msolve = jax.jit(jax.vmap(lambda F, R, method=method: solver_of(cholesky, method)(F, R)))
             try:
-                c_f, t_f = timed(fac, Mj, repeats=args.repeats)
-                F = fac(Mj)
-                c_v, t_v = timed(vsolve, F, rj, repeats=args.repeats)
-                c_m, t_m = timed(msolve, F, Rj, repeats=args.repeats)
-                X = np.asarray(msolve(F, Rj), np.float64)
+                c_f, t_f, F = timed(fac, (Mj,), args.repeats)
+                c_v, t_v, _ = timed(vsolve, (F, rj), args.repeats)
+                c_m, t_m, X = timed(msolve, (F, Rj), args.repeats)
+                X = np.asarray(X, np.float64)
                 err = float(np.max(np.abs(X - ref)) / np.max(np.abs(ref)))
             except Exception as e:  # a kernel that does not compile for this size is a result too
                 print(f"n {n} {method} warps {warps}: failed: {type(e).__name__}: {str(e)[:300]}", flush=True)
                 continue
-            row = dict(n=n, method=method, warps=warps, factor_ms=1e3 * t_f,
-                       vector_solve_ms=1e3 * t_v / args.chain, matrix_solve_ms=1e3 * t_m, rel_err=err,
-                       compile_s=c_f + c_v + c_m)
+            row = dict(n=n, method=method, warps=warps, factor_ms=t_f, vector_solve_ms=t_v / args.chain,
+                       matrix_solve_ms=t_m, rel_err=err, compile_s=c_f + c_v + c_m)
             rows.append(row)
-            print(f"n {n:4d} {method:8s} warps {str(warps):4s}  factor {1e3 * t_f:7.3f} ms  "
-                  f"vector solve {1e3 * t_v / args.chain:7.3f} ms  {args.rhs}-column solve {1e3 * t_m:7.3f} ms  "
+            print(f"n {n:4d} {method:8s} warps {str(warps):4s}  factor {t_f:7.3f} ms  "
+                  f"vector solve {t_v / args.chain:7.3f} ms  {args.rhs}-column solve {t_m:7.3f} ms  "
                   f"err {err:.1e}  (compile {c_f + c_v + c_m:.1f} s)", flush=True)
     with open(args.out + ".json", "w") as fh:
         json.dump(dict(device=dev.device_kind, jax=jax.__version__, dtype=args.dtype, batch=args.batch,

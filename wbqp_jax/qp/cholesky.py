@@ -72,7 +72,7 @@ def solve(F: Factor, r: jax.Array) -> jax.Array:
     if r.ndim == 1:
         N = F.T.shape[-1]
         rp = jnp.zeros(N, r.dtype).at[: F.n].set(r) if N != F.n else r
-        return _pallas_solve(N, F.T.dtype, jax.default_backend() != "gpu")(F.T, rp)[: F.n]
+        return _pallas_solve(N, F.T.dtype, _interpret())(F.T, rp)[: F.n]
     return product_solve(F, r)
 
 
@@ -84,6 +84,11 @@ def product_solve(F: Factor, r: jax.Array) -> jax.Array:
 
 # ----------------------------------------------------------------------------------------------
 # The fused kernel.
+
+
+def _interpret() -> bool:
+    """Off a GPU the kernels run in Pallas' interpreter (Triton compiles for GPUs only)."""
+    return jax.default_backend() != "gpu"
 
 
 def _padded(n: int) -> int:
@@ -138,7 +143,7 @@ def _inverse_factor(M: jax.Array, num_warps: int | None = None) -> jax.Array:
     n = M.shape[-1]
     N = _padded(n)
     Mp = jnp.eye(N, dtype=M.dtype).at[:n, :n].set(M) if N != n else M
-    return _pallas(n, N, M.dtype, jax.default_backend() != "gpu", num_warps or _warps(N))(Mp)
+    return _pallas(n, N, M.dtype, _interpret(), num_warps or _warps(N))(Mp)
 
 
 def _call(kernel, out_shape: tuple, dtype, interpret: bool, num_warps: int):
