@@ -54,6 +54,19 @@ def test_eliminated_ipm_rank_deficient_A_is_a_status():
     assert int(solve_qp(qp).status) == Status.SOLVED  # the default handles it
 
 
+def test_float32_linear_term_dominating_P():
+    """float32, a cost dominated by its linear part (‖q‖∞ ≈ 10⁴ ‖P‖): SOLVED within the documented
+    tolerance. Scaled by P alone (before `InteriorPoint.cost_ratio`) every such problem ended at
+    MAX_ITER with a relative objective error near 1: the optimal duals of size ‖q‖ made the
+    δ ≥ 1e-3 regularization of float32 large against them."""
+    for seed in range(3):
+        qp, star = planted(np.random.default_rng(seed), 40, 10, 30, dual_scale=1e4)
+        sol = jax.jit(solve_qp)(_f32(qp))
+        assert int(sol.status) == Status.SOLVED
+        f_ref = objective(qp, star["x"])
+        assert abs(objective(qp, np.asarray(sol.x, np.float64)) - f_ref) <= 1e-4 * max(1.0, abs(f_ref))
+
+
 @pytest.fixture(scope="module", params=["full", "reduced"])
 def wbc64(request):
     """64 WBC levels of one form and their float64 reference objectives (tight default IPM)."""

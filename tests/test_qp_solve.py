@@ -1,5 +1,7 @@
 """Interior point (default solver): planted optima, agreement with Clarabel, degenerate cases, status."""
 
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -70,6 +72,22 @@ def _check_against_clarabel(qp, atol=1e-7):
     assert prim <= 1e-8 and dual <= 1e-8
     assert np.all(np.isfinite(np.asarray(sol.x)))
     return sol, x_ref
+
+
+def test_linear_term_dominating_P():
+    """A cost dominated by its linear part (planted duals × 1e4, so ‖q‖∞ ≈ 10⁴ ‖P‖) is SOLVED at the
+    planted optimum in as few iterations as PIQP needs (12-13): `InteriorPoint.cost_ratio` scales
+    the cost down to ‖q‖∞ ≤ 100 ‖P‖. Scaled by P alone it took 52-64 iterations."""
+    for seed in range(3):
+        qp, star = planted(np.random.default_rng(seed), 40, 10, 30, dual_scale=1e4)
+        sol = solve_default(qp)
+        assert int(sol.status) == Status.SOLVED
+        assert int(sol.iterations) <= 25, int(sol.iterations)
+        np.testing.assert_allclose(sol.x, star["x"], atol=1e-7)
+        np.testing.assert_allclose(sol.z_box, star["z_box"], rtol=1e-7, atol=1e-3)
+        # without the q-based scaling the same problem still solves, only slower
+        slow = jax.jit(lambda p: solve_qp(p, InteriorPoint(cost_ratio=math.inf)))(qp)
+        assert int(slow.status) == Status.SOLVED and int(slow.iterations) > int(sol.iterations)
 
 
 def test_redundant_equalities():

@@ -52,6 +52,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
 import functools
 from collections.abc import Mapping, Sequence
 from typing import Any
@@ -167,7 +168,9 @@ class Stack:
     def resolve(self, dtype) -> "Stack":
         """This stack with every `None` field set for `dtype` (what `solve_hierarchy` actually runs).
 
-        float64: pin_tol 1e-5, reg 1e-5, reg_final 1e-4, the solver as given.
+        float64: pin_tol 1e-5, reg 1e-5, reg_final 1e-4, the solver as given except that an
+        `InteriorPoint.cost_ratio` left unset becomes `inf` (both dtypes): the level QPs are row- and
+        variable-scaled here, and every closed-loop behaviour was validated with the cost scaled by P alone.
         float32: pin_tol 1e-2, the same reg 1e-5 / reg_final 1e-4, and `InteriorPoint.delta_min` 1e-5
         unless set. Why (H100 and CPU runs, benchmarks/RESULTS.md): with the solver's generic float32 floor
         δ_min = 1e-3 the pinned lower levels of the humanoid's 4-level stack stalled at MAX_ITER in 42 % of
@@ -189,6 +192,8 @@ class Stack:
         solver = self.solver
         if not is64 and isinstance(solver, InteriorPoint) and solver.delta_min is None:
             solver = dataclasses.replace(solver, delta_min=1e-5)
+        if isinstance(solver, InteriorPoint) and solver.cost_ratio is None:
+            solver = dataclasses.replace(solver, cost_ratio=math.inf)
         pick = lambda v, a, b: v if v is not None else (a if is64 else b)  # noqa: E731
         return dataclasses.replace(
             self,

@@ -36,6 +36,8 @@ non-finite value is rejected and ends that lane with `NUMERICAL_ERROR`.
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -76,6 +78,7 @@ class _Params:
     schur: bool = static_field()      # factor the equality block by its Schur complement
     ruiz_iters: int = static_field()  # Ruiz equilibration sweeps
     cholesky: str = static_field()    # factorization method (wbqp_jax.qp.cholesky)
+    cost_ratio: float = static_field()  # largest ‖q‖∞ / ‖P‖ kept by the cost scaling (kkt.ruiz)
 
 
 RUIZ_ITERS_F64 = 4
@@ -90,6 +93,10 @@ stalled at MAX_ITER (Newton directions off, the gap stuck near 1e-3), with 1e-6 
 def _params(cfg: InteriorPoint, dtype) -> _Params:
     is64 = np.dtype(dtype) == np.float64
     tol, rtol = _default_tol(dtype, cfg.tol, cfg.rtol)
+    schur = (cfg.kkt == "schur") if cfg.kkt is not None else not is64
+    # float32's normal form holds AᵀA/δ (δ ≥ 1e-3) next to P: a cost scaled below P's size loses
+    # P's small directions there (every full WBC level of tests/test_qp_float32.py at MAX_ITER)
+    cost_ratio = 100.0 if is64 else (10.0 if schur else math.inf)
     return _Params(
         tol=tol, rtol=rtol,
         rho_min=cfg.rho_min if cfg.rho_min is not None else (1e-8 if is64 else 1e-6),
@@ -98,11 +105,12 @@ def _params(cfg: InteriorPoint, dtype) -> _Params:
         refine=cfg.refine if cfg.refine is not None else (0 if is64 else 2),
         floor=1e-30 if is64 else 1e-18,
         eps_inf=cfg.infeasibility_tol if is64 else max(cfg.infeasibility_tol, 1e-4),
-        schur=(cfg.kkt == "schur") if cfg.kkt is not None else not is64,
+        schur=schur,
         # Each sweep costs ~30 µs at batch 1 on XLA:CPU; in float64 on the WBC levels 3-4 sweeps
         # left the iteration counts of 10 unchanged (benchmarks/RESULTS.md). float32 keeps 10.
         ruiz_iters=RUIZ_ITERS_F64 if is64 else 10,
         cholesky=cfg.cholesky,
+        cost_ratio=cfg.cost_ratio if cfg.cost_ratio is not None else cost_ratio,
     )
 
 
@@ -205,7 +213,9 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         ok_inputs &= el.full_rank
     else:
         d1, el = d0, None
-    d, sc = kkt.ruiz(d1, iters=prm.ruiz_iters, cost_from_q=False) if cfg.scaling else (d1, kkt.no_scaling(d1))  # iterate on d
+    # iterate on d
+    d, sc = (kkt.ruiz(d1, iters=prm.ruiz_iters, cost_ratio=prm.cost_ratio) if cfg.scaling
+             else (d1, kkt.no_scaling(d1)))
     bnd = kkt.bounds(d)
     mask, h = bnd.mask, bnd.h
     n = d.n

@@ -387,12 +387,13 @@ class Scaling:
     c: jax.Array      # cost scaling
 
 
-def ruiz(d: Dense, iters: int = 10, cost_from_q: bool = True):
+def ruiz(d: Dense, iters: int = 10, cost_ratio: float = 1.0):
     """Modified Ruiz equilibration of [P Ãᵀ; Ã 0] (OSQP §5.1). Returns (scaled Dense, Scaling).
 
-    The cost scaling c is 1 / max(mean column norm of P, ‖q‖∞) as in OSQP, or with
-    `cost_from_q=False` 1 / (mean column norm of P) alone (q only when P = 0), which keeps the
-    scaled P near unit size next to the interior point's regularization.
+    The cost scaling is c = 1 / max(p, ‖q‖∞ / cost_ratio), p the mean column norm of the scaled P
+    (‖q‖∞ alone when P = 0): `cost_ratio=1` is OSQP's rule; a larger ratio keeps the scaled P near
+    unit size next to the interior point's regularization unless q dominates it by more than that,
+    and `inf` scales by P alone.
     """
     dtype = d.q.dtype
     n, me = d.n, d.m_eq
@@ -421,10 +422,8 @@ def ruiz(d: Dense, iters: int = 10, cost_from_q: bool = True):
     q = D * d.q
     # mean column norm of the symmetric P, as row norms (XLA:CPU reduced P's columns ~10× slower)
     p_norm = jnp.mean(jnp.max(jnp.abs(P), axis=1)) if d.n else jnp.ones((), dtype)
-    if cost_from_q:
-        cost = jnp.maximum(p_norm, inf_norm(q))
-    else:
-        cost = jnp.where(p_norm < 1e-4, inf_norm(q), p_norm)
+    q_norm = inf_norm(q)
+    cost = jnp.where(p_norm < 1e-4, q_norm, jnp.maximum(p_norm, q_norm / cost_ratio))
     c = 1.0 / jnp.clip(jnp.where(cost < 1e-4, 1.0, cost), 1e-4, 1e4)
     scaled = Dense(
         P=c * P, q=c * q, A=A, b=E_eq * d.b, C=C, l=E_in * d.l, u=E_in * d.u,

@@ -27,12 +27,15 @@ NV = N_J + 6
 
 
 def planted(rng: np.random.Generator, n: int, m_eq: int, m_in: int, *, n_active_in: int = None,
-            n_active_box: int = None, rank_P: int | None = None, redundant_eq: int = 0):
+            n_active_box: int = None, rank_P: int | None = None, redundant_eq: int = 0,
+            dual_scale: float = 1.0):
     """A random QP with a planted optimum. Returns (QP of float64 arrays, dict of x, y, z, z_box).
 
     `rank_P < n` makes P singular PSD (the optimum stays unique through the active constraints only
     if enough are active; the returned x* is then *an* optimum and the tests compare objective and
     residuals). `redundant_eq` appends that many rows that are linear combinations of the others.
+    `dual_scale` multiplies every planted dual, and so the linear term q against P (a cost dominated
+    by its linear part: the duals of the optimum are of the size of q).
     """
     r = rank_P if rank_P is not None else n
     M = rng.standard_normal((n, r))
@@ -65,6 +68,7 @@ def planted(rng: np.random.Generator, n: int, m_eq: int, m_in: int, *, n_active_
     ub[hb:k_box], z_box[hb:k_box] = x[hb:k_box], rng.uniform(0.5, 2.0, k_box - hb)
     if n > k_box + 1:
         lb[-1], ub[-1] = -np.inf, np.inf  # one free variable
+    y, z, z_box = dual_scale * y, dual_scale * z, dual_scale * z_box
     q = -(P @ x + A.T @ y + C.T @ z + z_box)
     qp = QP(P=P, q=q, A=A, b=b, C=C, l=l, u=u, lb=lb, ub=ub)
     return qp, dict(x=x, y=y, z=z, z_box=z_box)

@@ -72,6 +72,16 @@ class InteriorPoint:
       scaling: iterate on the Ruiz-equilibrated problem (as OSQP does; residuals, tolerances and
         status always refer to the original problem). 4 Ruiz sweeps in float64 (on the WBC levels
         as few iterations as 10 sweeps, each sweep ~30 µs at batch 1 on a CPU), 10 in float32.
+      cost_ratio: the largest ‖q‖∞ / ‖P‖ (P's mean column norm, after equilibration) that the scaled
+        problem keeps; a larger ‖q‖∞ scales the cost down to that ratio. The optimal duals grow with
+        q, and with them the relative weight of the δ-regularization and the distance from the
+        initial point: with ‖q‖∞ / ‖P‖ ≈ 2·10⁴ unscaled, float64 took 47 iterations (PIQP: 12) and
+        float32 stalled at MAX_ITER with the primal residual near 0.2; scaled to 100 / 10 they take
+        16 / 9 (benchmarks/RESULTS.md). A small ratio scales P down next to ρ and the factor's
+        boost, which costs the WBC levels iterations, hence not OSQP's 1. None → 100 in float64, 10
+        in float32 (`inf` with kkt="normal", whose AᵀA/δ term needs P at full size); `inf` scales
+        by P alone. `Stack.resolve` sets `inf`: its level QPs are scaled
+        by the stack, and the controller was tuned with P's scale.
       eliminate_equalities: solve in the null space of `A` (x = x_p + Z w, computed once per problem
         by an LU with partial pivoting of Aᵀ), so each step factors an (n − m_eq)-square matrix
         instead of an n-square one and AᵀA/δ disappears from it; the bounds become general rows
@@ -101,6 +111,7 @@ class InteriorPoint:
     refine: int | None = None
     infeasibility_tol: float = 1e-6
     scaling: bool = True
+    cost_ratio: float | None = None
     eliminate_equalities: bool = False
     kkt: str | None = None
     cholesky: str = "xla"
@@ -108,6 +119,9 @@ class InteriorPoint:
     def __post_init__(self):
         _check_positive(self, "max_iter", "rho_init", "delta_init", "infeasibility_tol")
         _check_optional_positive(self, "tol", "rtol", "rho_min", "delta_min", "refine")
+        if self.cost_ratio is not None and not self.cost_ratio > 0:
+            raise ValueError(f"InteriorPoint(cost_ratio={self.cost_ratio!r}) must be > 0 (math.inf: no "
+                             "scaling from q) or None (dtype default).")
         if self.kkt not in (None, "normal", "schur"):
             raise ValueError(f"InteriorPoint(kkt={self.kkt!r}) must be None, 'normal' or 'schur'.")
         if self.cholesky not in ("xla", "fused"):
