@@ -67,6 +67,27 @@ def test_float32_linear_term_dominating_P():
         assert abs(objective(qp, np.asarray(sol.x, np.float64)) - f_ref) <= 1e-4 * max(1.0, abs(f_ref))
 
 
+def test_float32_equality_against_box_is_primal_infeasible():
+    """float32, an equality row x₀ = ub₀ + 1 against the box x₀ ≤ ub₀, 16 planted problems in one batch:
+    at least 15 PRIMAL_INFEASIBLE, none SOLVED. With the slack step of near-active rows taken from the
+    primal row, 7 of them ended at MAX_ITER (the slacks fell to their floor and the step length to 0);
+    from the complementarity row one still does (μ collapses while the residual stays: noted in
+    benchmarks/RESULTS.md "Robustness sweep")."""
+    qps = []
+    for seed in range(16):
+        qp, _ = planted(np.random.default_rng(seed), 40, 10, 30)
+        A, b = np.array(qp.A), np.array(qp.b)
+        A[0] = 0.0
+        A[0, 0] = 1.0
+        b[0] = qp.ub[0] + 1.0
+        qps.append(qp.replace(A=A, b=b))
+    batch = jax.tree_util.tree_map(lambda *a: np.stack(a), *qps)
+    sol = jax.jit(jax.vmap(solve_qp))(_f32(batch))
+    status = np.asarray(sol.status)
+    assert np.sum(status == Status.PRIMAL_INFEASIBLE) >= 15 and not np.any(status == Status.SOLVED), status
+    assert np.all(np.isfinite(np.asarray(sol.x)))
+
+
 @pytest.fixture(scope="module", params=["full", "reduced"])
 def wbc64(request):
     """64 WBC levels of one form and their float64 reference objectives (tight default IPM)."""

@@ -79,6 +79,7 @@ class _Params:
     ruiz_iters: int = static_field()  # Ruiz equilibration sweeps
     cholesky: str = static_field()    # factorization method (wbqp_jax.qp.cholesky)
     cost_ratio: float = static_field()  # largest ‖q‖∞ / ‖P‖ kept by the cost scaling (kkt.ruiz)
+    ds_compl: bool = static_field()   # slack step of near-active rows from the complementarity row
 
 
 RUIZ_ITERS_F64 = 4
@@ -111,6 +112,7 @@ def _params(cfg: InteriorPoint, dtype) -> _Params:
         ruiz_iters=RUIZ_ITERS_F64 if is64 else 10,
         cholesky=cfg.cholesky,
         cost_ratio=cfg.cost_ratio if cfg.cost_ratio is not None else cost_ratio,
+        ds_compl=not is64,
     )
 
 
@@ -369,6 +371,12 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         Jdx = kkt.J_apply(dx, Cdx)
         dz = g - w * Jdx
         ds = mask * (Jdx + r_c + st.delta * dz)
+        if prm.ds_compl:
+            # float32: for rows near activity (s < z) take ds from S dz + Z ds = r_sz, which is relative
+            # to s. The primal row above cancels to float32's absolute round-off (~1e-7 |J x|), so a
+            # slack of 1e-12 got a step of -1e-7: the step length went to 0 with the slack at its floor
+            # (infeasible problems stalled at MAX_ITER, benchmarks/RESULTS.md "Robustness sweep").
+            ds = mask * jnp.where(st.s < st.z, (r_sz - st.s * dz) / z_safe, ds)
         return dx, dy, ds, dz
 
     # --- initial point -------------------------------------------------------------------------
