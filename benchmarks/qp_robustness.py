@@ -9,6 +9,7 @@ error of the SOLVED lanes against Clarabel's (float64, 1e-10).
 
     python benchmarks/qp_robustness.py --dtype float64 float32 --problems 12
     python benchmarks/qp_robustness.py --cost-ratio inf      # the cost scaled by P alone
+    python benchmarks/qp_robustness.py --inf-as 1e20         # infinite bounds written as ±1e20
 """
 
 from __future__ import annotations
@@ -92,6 +93,8 @@ def main():
     ap.add_argument("--families", nargs="+", default=list(FAMILIES), choices=FAMILIES)
     ap.add_argument("--problems", type=int, default=12, help="problems per family")
     ap.add_argument("--cost-ratio", type=float, default=None, help="InteriorPoint.cost_ratio (default: dtype's)")
+    ap.add_argument("--inf-as", type=float, default=None,
+                    help="write every infinite bound as ±this number (how QP formats spell infinity)")
     ap.add_argument("--out", default=None, help="write the table as JSON here")
     a = ap.parse_args()
 
@@ -108,20 +111,25 @@ def main():
     solver = InteriorPoint(cost_ratio=a.cost_ratio)
     solve = jax.jit(lambda qp: solve_qp(qp, solver))
     rows = []
-    print(f"# {solver}, {a.problems} problems per family, shape n={N}, m_eq={M_EQ}, m_in={M_IN}")
+    print(f"# {solver}, {a.problems} problems per family, shape n={N}, m_eq={M_EQ}, m_in={M_IN}"
+          + ("" if a.inf_as is None else f", infinite bounds written as ±{a.inf_as:g}"))
     print("| family | dtype | iterations mean / max | status ≠ Clarabel | max rel. objective error |")
     print("|---|---|---|---|---|")
     for name in a.families:
         refs = []
         rng = np.random.default_rng(0)
         problems = [family(name, rng) for _ in range(a.problems)]
+        if a.inf_as is not None:  # the references keep ±inf
+            spelled = [{k: np.where(np.isinf(v), np.sign(v) * a.inf_as, v) for k, v in d.items()} for d in problems]
+        else:
+            spelled = problems
         for d in problems:
             _, obj, st = clarabel_solve(QP(**d), tol=1e-10)
             refs.append((CLARABEL.get(st, st), obj))
         for dt in a.dtype:
             its, wrong, err = [], 0, 0.0
-            for d, (st_ref, obj_ref) in zip(problems, refs):
-                sol = solve(QP(**{k: jnp.asarray(v, dt) for k, v in d.items()}))
+            for d, d_in, (st_ref, obj_ref) in zip(problems, spelled, refs):
+                sol = solve(QP(**{k: jnp.asarray(v, dt) for k, v in d_in.items()}))
                 st = Status(int(sol.status)).name
                 its.append(int(sol.iterations))
                 wrong += st != EXPECTED.get(name, st_ref)
@@ -134,7 +142,7 @@ def main():
     if a.out:
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)
         cr = a.cost_ratio if a.cost_ratio is None or math.isfinite(a.cost_ratio) else "inf"
-        Path(a.out).write_text(json.dumps(dict(cost_ratio=cr, problems=a.problems, rows=rows), indent=1))
+        Path(a.out).write_text(json.dumps(dict(cost_ratio=cr, inf_as=a.inf_as, problems=a.problems, rows=rows), indent=1))
 
 
 if __name__ == "__main__":

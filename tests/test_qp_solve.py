@@ -110,6 +110,27 @@ def test_linear_program():
     np.testing.assert_allclose(sol.x, x_ref, atol=1e-7)
 
 
+@pytest.mark.parametrize("big", [1e20, 1e30])
+def test_large_bounds_mean_no_bound(big):
+    """Upper bounds ≥ 1e20 and lower bounds ≤ −1e20 mean "no bound", as ±inf (how QPS files, OSQP,
+    PIQP and Clarabel spell infinity): same solution, same iterations. Kept finite, they pulled the
+    initial point out to 1e20 and the solve ended at MAX_ITER with the objective off by 100 %."""
+    qp, star = planted(np.random.default_rng(11), 20, 5, 8)
+    k_box, k_in = 20 // 4, 8 // 3  # planted's active counts: rows/bounds past them are inactive
+    ub, l = np.array(qp.ub), np.array(qp.l)
+    ub[k_box:], l[k_in:] = np.inf, -np.inf
+    ref = solve_default(qp.replace(ub=ub, l=l))
+    spelled = solve_default(qp.replace(ub=np.where(np.isinf(ub), big, ub), l=np.where(np.isinf(l), -big, l)))
+    assert int(ref.status) == int(spelled.status) == Status.SOLVED
+    assert int(spelled.iterations) == int(ref.iterations)
+    np.testing.assert_allclose(spelled.x, star["x"], atol=1e-8)
+    np.testing.assert_allclose(spelled.x, ref.x, atol=1e-12)
+    # a lower bound of +1e20 is no "no bound": it stays a constraint (here an impossible one)
+    lb = np.array(qp.lb)
+    lb[0] = 1e20
+    assert int(solve_default(qp.replace(lb=lb, ub=np.where(np.arange(20) == 0, np.inf, qp.ub))).status) != Status.SOLVED
+
+
 def test_all_infinite_bounds_and_absent_blocks():
     rng = np.random.default_rng(14)
     n = 6

@@ -79,11 +79,26 @@ def _is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+INF_BOUND = 1e20
+"""An upper bound ≥ INF_BOUND or a lower bound ≤ −INF_BOUND means "no bound", as ±inf does. QP formats and
+solvers spell infinity as a large number (QPS files and Clarabel's presolve 1e20, OSQP and PIQP 1e30);
+kept finite, such a bound pulled the interior point's initial point out to 1e20 and no lane solved
+(benchmarks/RESULTS.md "Robustness sweep")."""
+
+
+def _no_bound(v, upper: bool):
+    """Bounds beyond ±INF_BOUND in their no-bound direction → ±inf."""
+    if upper:
+        return jnp.where(v >= INF_BOUND, jnp.inf, v)
+    return jnp.where(v <= -INF_BOUND, -jnp.inf, v)
+
+
 def canonicalize(qp: QP) -> Dense:
     """Validate `qp` and fill absent blocks. Raises `ValueError` with a fix-it message.
 
     Shapes are always checked (they are static even under `jit`/`vmap`); value checks (NaN, l > u,
     lb > ub, asymmetric P) run only on concrete inputs, since traced values are unknown at trace time.
+    Upper bounds ≥ `INF_BOUND` (1e20) and lower bounds ≤ −1e20 become ±inf (no bound).
     A traced NaN makes the solver return `Status.NUMERICAL_ERROR` instead.
     """
     if not isinstance(qp, QP):
@@ -152,10 +167,10 @@ def canonicalize(qp: QP) -> Dense:
         A=get("A", jnp.zeros((0, n), dtype)),
         b=get("b", jnp.zeros((0,), dtype)),
         C=get("C", jnp.zeros((m_in, n), dtype)),
-        l=get("l", jnp.full((m_in,), -inf)),
-        u=get("u", jnp.full((m_in,), inf)),
-        lb=get("lb", jnp.full((n,), -inf)),
-        ub=get("ub", jnp.full((n,), inf)),
+        l=_no_bound(get("l", jnp.full((m_in,), -inf)), upper=False),
+        u=_no_bound(get("u", jnp.full((m_in,), inf)), upper=True),
+        lb=_no_bound(get("lb", jnp.full((n,), -inf)), upper=False),
+        ub=_no_bound(get("ub", jnp.full((n,), inf)), upper=True),
     )
 
 

@@ -22,7 +22,8 @@ def solve_qp(
     """Solve ``min ½xᵀPx + qᵀx  s.t.  Ax = b,  l ≤ Cx ≤ u,  lb ≤ x ≤ ub``.
 
     Args:
-      qp: the problem (`wbqp_jax.QP`); absent blocks are `None`, ±inf bounds mean "no bound".
+      qp: the problem (`wbqp_jax.QP`); absent blocks are `None`, ±inf bounds mean "no bound", and so do
+        upper bounds ≥ 1e20 and lower bounds ≤ −1e20 (`kkt.INF_BOUND`: how QP formats spell infinity).
       solver: `InteriorPoint()` (default) or `ADMM()`; static settings, never traced.
       warm_start: a previous `Solution` of a problem of the same shape (x, y, z, z_box are used).
       diff: how reverse-mode derivatives are taken: `Implicit()` (exact, default) or `Relaxed(mu)`.
