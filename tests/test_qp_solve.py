@@ -298,3 +298,7 @@ def test_validation_messages():
         solve_qp(QP(P=P), solver="ipm")
     with pytest.raises(ValueError, match="max_iter"):
         InteriorPoint(max_iter=0)
+    with pytest.raises(ValueError, match="cost_ratio"):
+        InteriorPoint(cost_ratio=0.0)
+    with pytest.raises(ValueError, match=r"float16.*astype\(jnp.float32\)"):
+        solve_qp(QP(P=jnp.eye(3, dtype=jnp.float16), q=jnp.ones(3, jnp.float16)))

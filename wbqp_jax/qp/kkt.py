@@ -151,6 +151,9 @@ def canonicalize(qp: QP) -> Dense:
     for name, value in given.items():
         if jnp.issubdtype(value.dtype, jnp.complexfloating):
             raise ValueError(f"QP.{name} is complex; the QP must be real.")
+    if jnp.dtype(dtype).itemsize < 4:
+        raise ValueError(f"QP fields are {jnp.dtype(dtype).name}; the solvers run in float32 or float64 (the "
+                         "factorizations have no half-precision kernels): cast with .astype(jnp.float32).")
 
     _check_values(given)
 
