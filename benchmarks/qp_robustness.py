@@ -92,6 +92,7 @@ def main():
     ap.add_argument("--dtype", nargs="+", default=["float64", "float32"], choices=["float64", "float32"])
     ap.add_argument("--families", nargs="+", default=list(FAMILIES), choices=FAMILIES)
     ap.add_argument("--problems", type=int, default=12, help="problems per family")
+    ap.add_argument("--solver", choices=["ipm", "admm"], default="ipm", help="InteriorPoint() or ADMM()")
     ap.add_argument("--cost-ratio", type=float, default=None, help="InteriorPoint.cost_ratio (default: dtype's)")
     ap.add_argument("--inf-as", type=float, default=None,
                     help="write every infinite bound as ±this number (how QP formats spell infinity)")
@@ -106,9 +107,9 @@ def main():
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
     from _qp_fixtures import clarabel_solve, objective  # the tests' reference wrapper
 
-    from wbqp_jax import QP, InteriorPoint, Status, solve_qp
+    from wbqp_jax import ADMM, QP, InteriorPoint, Status, solve_qp
 
-    solver = InteriorPoint(cost_ratio=a.cost_ratio)
+    solver = InteriorPoint(cost_ratio=a.cost_ratio) if a.solver == "ipm" else ADMM()
     solve = jax.jit(lambda qp: solve_qp(qp, solver))
     rows = []
     print(f"# {solver}, {a.problems} problems per family, shape n={N}, m_eq={M_EQ}, m_in={M_IN}"
