@@ -69,10 +69,10 @@ def test_float32_linear_term_dominating_P():
 
 def test_float32_equality_against_box_is_primal_infeasible():
     """float32, an equality row x₀ = ub₀ + 1 against the box x₀ ≤ ub₀, 16 planted problems in one batch:
-    at least 15 PRIMAL_INFEASIBLE, none SOLVED. With the slack step of near-active rows taken from the
-    primal row, 7 of them ended at MAX_ITER (the slacks fell to their floor and the step length to 0);
-    from the complementarity row one still does (μ collapses while the residual stays: noted in
-    benchmarks/RESULTS.md "Robustness sweep")."""
+    every one PRIMAL_INFEASIBLE within 20 iterations. Two fixes made it: the slack step of near-active
+    rows from the complementarity row (from the linearized row 7 of 16 ended at MAX_ITER: slacks at
+    their floor, step length 0), and the certificate on each row's net dual step (`kkt.net_split`;
+    clipping each group's step at 0 left one at MAX_ITER and the rest at 11-65 iterations)."""
     qps = []
     for seed in range(16):
         qp, _ = planted(np.random.default_rng(seed), 40, 10, 30)
@@ -84,7 +84,8 @@ def test_float32_equality_against_box_is_primal_infeasible():
     batch = jax.tree_util.tree_map(lambda *a: np.stack(a), *qps)
     sol = jax.jit(jax.vmap(solve_qp))(_f32(batch))
     status = np.asarray(sol.status)
-    assert np.sum(status == Status.PRIMAL_INFEASIBLE) >= 15 and not np.any(status == Status.SOLVED), status
+    assert np.all(status == Status.PRIMAL_INFEASIBLE), status
+    assert np.all(np.asarray(sol.iterations) <= 20), np.asarray(sol.iterations)
     assert np.all(np.isfinite(np.asarray(sol.x)))
 
 

@@ -219,6 +219,23 @@ def test_infeasible_and_unbounded_statuses():
     assert np.all(np.isfinite(np.asarray(s_unb.x)))
 
 
+def test_certificate_step_keeps_each_rows_net_dual():
+    """`kkt.net_split` (the dual step the infeasibility certificate is checked on) is nonnegative and has
+    the step's Jᵀ: a row's two group duals enter Jᵀ only through their difference."""
+    from wbqp_jax.qp import kkt
+
+    rng = np.random.default_rng(0)
+    qp, _ = planted(rng, 7, 2, 5)
+    d = kkt.canonicalize(qp)
+    v = jnp.asarray(rng.standard_normal(2 * 5 + 2 * 7))
+    w = kkt.net_split(v, 5, 7, jnp.ones_like(v))
+    assert np.all(np.asarray(w) >= 0)
+    np.testing.assert_allclose(kkt.JT_apply(d, w), kkt.JT_apply(d, v), atol=1e-12)
+    # where a side is infinite (mask 0) its part is dropped, never kept with the wrong sign
+    mask = jnp.ones_like(v).at[5:10].set(0.0)  # no upper side on the general rows
+    assert np.all(np.asarray(kkt.net_split(v, 5, 7, mask))[5:10] == 0)
+
+
 def test_bad_lanes_do_not_poison_batch():
     fam = _status_family()
     batch = stack(fam)

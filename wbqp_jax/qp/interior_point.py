@@ -290,7 +290,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
 
     def certificates(x, y, z, st):
         """(primal infeasible, dual infeasible) certificates on the step from `st` to (x, y, z)."""
-        dx, dy, dz = x - st.x, y - st.y, jnp.maximum(z - st.z, 0.0)
+        dx, dy, dz = x - st.x, y - st.y, kkt.net_split(z - st.z, mi_it, n, mask)
         dxu, dyu, dzu = lift(dx, dy, dz, affine=False)
         if elim:
             pinf = kkt.primal_infeasible(d0, bnd0.mask, bnd0.h, dyu, bnd0.mask * dzu, prm.eps_inf)

@@ -270,6 +270,22 @@ def split(v, m_in, n):
     return v[:m_in], v[m_in:2 * m_in], v[2 * m_in:2 * m_in + n], v[2 * m_in + n:]
 
 
+def net_split(v, m_in: int, n: int, mask):
+    """The nonnegative group vector with v's net value per row: Jᵀ of it is Jᵀv wherever v's net push
+    falls on a finite side.
+
+    Jᵀ sees a row's two group entries only through their difference (lower minus upper), so a dual
+    step that shrinks one side's dual is as good a Farkas direction as one that grows the other's.
+    Clipping each entry at 0 instead dropped the shrinking ones and left |Aᵀdy − Jᵀdz| at ~1e-3 of
+    the step in float32, above the certificate's tolerance (benchmarks/RESULTS.md "Robustness sweep").
+    """
+    vl, vu, vlb, vub = split(v, m_in, n)
+    net_c, net_b = vl - vu, vlb - vub
+    pos = jnp.concatenate([jnp.maximum(net_c, 0.0), jnp.maximum(-net_c, 0.0),
+                           jnp.maximum(net_b, 0.0), jnp.maximum(-net_b, 0.0)])
+    return mask * pos
+
+
 def JT_apply(d: Dense, v):
     """Jᵀ v = Cᵀ(v_l − v_u) + v_lb − v_ub."""
     vl, vu, vlb, vub = split(v, d.m_in, d.n)
