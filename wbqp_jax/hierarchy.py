@@ -52,8 +52,8 @@ from __future__ import annotations
 
 import dataclasses
 import enum
-import math
 import functools
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 

@@ -80,8 +80,8 @@ class InteriorPoint:
         16 / 9 (benchmarks/RESULTS.md). A small ratio scales P down next to ρ and the factor's
         boost, which costs the WBC levels iterations, hence not OSQP's 1. None → 100 in float64, 10
         in float32 (`inf` with kkt="normal", whose AᵀA/δ term needs P at full size); `inf` scales
-        by P alone. `Stack.resolve` sets `inf`: its level QPs are scaled
-        by the stack, and the controller was tuned with P's scale.
+        by P alone. `Stack.resolve` sets `inf`: its level QPs are scaled by the stack, and the
+        controller was tuned with P's scale.
       eliminate_equalities: solve in the null space of `A` (x = x_p + Z w, computed once per problem
         by an LU with partial pivoting of Aᵀ), so each step factors an (n − m_eq)-square matrix
         instead of an n-square one and AᵀA/δ disappears from it; the bounds become general rows
