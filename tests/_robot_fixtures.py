@@ -38,7 +38,54 @@ def gym_humanoid():
     )
 
 
-ROBOTS = {"humanoid30": humanoid, "gym_humanoid": gym_humanoid}
+def _quadruped_xml() -> str:
+    legs, motors = [], []
+    for leg, x, y in (("fl", 0.25, 0.12), ("fr", 0.25, -0.12), ("hl", -0.25, 0.12), ("hr", -0.25, -0.12)):
+        legs.append(f"""
+      <body name="{leg}_hip" pos="{x} {y} 0">
+        <joint name="{leg}_abd" axis="1 0 0" range="-0.5 0.5"/>
+        <joint name="{leg}_hip" axis="0 1 0" range="-1.5 1.5"/>
+        <geom type="capsule" fromto="0 0 0 0 0 -0.2" size="0.03" mass="1"/>
+        <body name="{leg}_shin" pos="0 0 -0.2">
+          <joint name="{leg}_knee" axis="0 1 0" range="-2.5 0"/>
+          <geom type="capsule" fromto="0 0 0 0 0 -0.2" size="0.02" mass="0.3"/>
+          <body name="{leg}_foot" pos="0 0 -0.2"><geom name="{leg}_foot" type="sphere" size="0.025" mass="0.05"/></body>
+        </body>
+      </body>""")
+        motors += [f'<motor name="{leg}_{j}" joint="{leg}_{j}" ctrlrange="-40 40"/>' for j in ("abd", "hip", "knee")]
+    return f"""
+<mujoco model="quadruped">
+  <option timestep="0.002" solver="Newton"/>
+  <worldbody>
+    <geom name="floor" type="plane" size="5 5 0.1"/>
+    <body name="trunk" pos="0 0 0.425">
+      <freejoint/>
+      <geom type="box" size="0.3 0.15 0.05" mass="10"/>
+      <body name="tail" pos="-0.3 0 0">
+        <joint name="tail" type="ball" damping="0.1"/>
+        <geom type="capsule" fromto="0 0 0 -0.2 0 0" size="0.02" mass="0.3"/>
+      </body>
+      <body name="rail" pos="0 0 0.06">
+        <joint name="rail" type="slide" axis="1 0 0" range="-0.1 0.1"/>
+        <geom type="box" size="0.05 0.05 0.02" mass="1"/>
+      </body>{"".join(legs)}
+    </body>
+  </worldbody>
+  <actuator>{"".join(motors)}<motor name="rail" joint="rail" gear="50" ctrlrange="-1 1"/></actuator>
+  <keyframe><key name="home" qpos="0 0 0.425 1 0 0 0  1 0 0 0  0  {" ".join(["0 0 0"] * 4)}"/></keyframe>
+</mujoco>"""
+
+
+@functools.lru_cache(maxsize=None)
+def quadruped():
+    """Not a humanoid: a passive ball joint (the tail, so nu < nv − 6), a slide joint driven through a gear
+    of 50 whose actuator comes last (S is a permuted selection), point feet (N_P = 1) on four supports
+    and a 6-edge friction pyramid."""
+    return load_robot(_quadruped_xml(), supports=("fl_foot", "fr_foot", "hl_foot", "hr_foot"),
+                      lattice=np.zeros((1, 3)), n_faces=6, mu=0.8, reference_key="home")
+
+
+ROBOTS = {"humanoid30": humanoid, "gym_humanoid": gym_humanoid, "quadruped": quadruped}
 
 
 def random_state(robot, rng: np.random.Generator, vel_scale: float = 1.0):
@@ -52,6 +99,9 @@ def random_state(robot, rng: np.random.Generator, vel_scale: float = 1.0):
             qpos[adr : adr + 3] = rng.normal(size=3) * 0.3 + np.array([0.0, 0.0, 1.0])
             quat = rng.normal(size=4)
             qpos[adr + 3 : adr + 7] = quat / np.linalg.norm(quat)
+        elif t == mujoco.mjtJoint.mjJNT_BALL:
+            quat = rng.normal(size=4)
+            qpos[adr : adr + 4] = quat / np.linalg.norm(quat)
         elif t in (mujoco.mjtJoint.mjJNT_HINGE, mujoco.mjtJoint.mjJNT_SLIDE):
             lo, hi = mm.jnt_range[j] if mm.jnt_limited[j] else (-1.0, 1.0)
             qpos[adr] = rng.uniform(lo, hi)

@@ -35,7 +35,7 @@ import numpy as np
 from mujoco import mjx
 
 from wbqp_jax import contact
-from wbqp_jax._pytree import pytree_dataclass
+from wbqp_jax._pytree import pytree_dataclass, static_field
 from wbqp_jax.robots.robot import Robot
 
 
@@ -50,6 +50,9 @@ class WholeBodyTerms:
     V (3, N_F) friction pyramid edges (world); p (N_S, N_P, 3) contact points (world);
     o (N_S, 3) support origins (world); active (N_S,) 1.0 in contact, 0.0 not;
     tau_min, tau_max (nu,).
+    actuated_dofs (static, not traced): the dof of each actuator's joint, actuator order — the structure of
+    S, kept static so that `Layout.from_terms` reads it under `jit` too, where S is a tracer. `None` for
+    hand-built terms (then `Layout.from_terms` reads S when it is concrete).
     """
 
     H: jax.Array
@@ -63,6 +66,7 @@ class WholeBodyTerms:
     active: jax.Array
     tau_min: jax.Array
     tau_max: jax.Array
+    actuated_dofs: tuple[int, ...] | None = static_field(default=None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,6 +153,7 @@ def whole_body_terms(robot: Robot, m: mjx.Model, d: mjx.Data, active, *, mu=None
         active=active.astype(dtype),
         tau_min=jnp.asarray(robot.tau_min, dtype),
         tau_max=jnp.asarray(robot.tau_max, dtype),
+        actuated_dofs=tuple(int(i) for i in robot.actuated_dofs),
     )
 
 

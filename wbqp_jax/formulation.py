@@ -66,6 +66,14 @@ __all__ = [
 ]
 
 
+def _concrete(x) -> np.ndarray | None:
+    """`x` as a numpy array, or None when it is a tracer (under `jit` / `vmap`)."""
+    try:
+        return np.asarray(x)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return None
+
+
 # ----------------------------------------------------------------------------------------------------------
 # Static structure: sizes and the seed's index layout
 # ----------------------------------------------------------------------------------------------------------
@@ -127,19 +135,24 @@ class Layout:
     def from_terms(cls, terms: Any) -> Layout:
         """The layout of `terms` (a `WholeBodyTerms`). Sizes come from the shapes.
 
-        If `terms.S` is concrete (not traced) the actuated dofs are read from it (the columns of S that are
-        not identically zero) and its structure is checked; under `jit` the shapes alone are used with the
-        free-joint-first convention of `Layout.create` — build the layout outside `jit` for other robots.
+        The actuated dofs come from `terms.actuated_dofs` (static structure that `whole_body_terms` sets, so
+        this holds under `jit` and `vmap` too); for hand-built terms without it, from `terms.S` when S is
+        concrete (the columns of S that are not identically zero, structure checked). Hand-built terms under
+        `jit` fall back to the free-joint-first convention of `Layout.create`; `solve_hierarchy` checks that
+        against the traced S and reports a mismatch as `NUMERICAL_ERROR` on every level.
         """
+        if len(terms.S.shape) != 2:
+            raise ValueError(f"Layout.from_terms: S must be (nu, nv); got shape {terms.S.shape} (unbatched terms "
+                             "only: jax.vmap the solve over a batch)")
         nu, nv = terms.S.shape
         n_s, n_p = terms.X.shape[0], terms.X.shape[1]
         n_f = terms.V.shape[-1]
-        try:
-            S = np.asarray(terms.S)
-        except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        dofs = getattr(terms, "actuated_dofs", None)
+        S = _concrete(terms.S)
+        if dofs is not None:
+            return cls._from_dofs(tuple(int(i) for i in dofs), nu, nv, n_s, n_p, n_f, S)
+        if S is None:
             return cls.create(nu, n_s, n_p, n_f, n_v=nv)
-        if S.ndim != 2:
-            raise ValueError(f"Layout.from_terms: S must be (nu, nv); got shape {S.shape} (unbatched terms only)")
         actuated = tuple(int(c) for c in np.flatnonzero(np.any(S != 0.0, axis=0)))
         if len(actuated) != nu:
             raise ValueError(
@@ -151,6 +164,34 @@ class Layout:
             raise ValueError("Layout.from_terms: S[:, actuated] is singular; actuators are not independent")
         diagonal = bool(np.all(D == np.diag(np.diag(D))))
         return cls(nu, nv, n_s, n_p, n_f, actuated, diagonal)
+
+    @classmethod
+    def _from_dofs(cls, dofs, nu, nv, n_s, n_p, n_f, S) -> Layout:
+        """From the dof of each actuator (actuator order): S is the 0/1 selection S[a, dofs[a]] = 1, so
+        S[:, sorted(dofs)] is a permutation, diagonal exactly when the actuators come in dof order."""
+        if len(dofs) != nu or len(set(dofs)) != nu or any(not 0 <= a < nv for a in dofs):
+            raise ValueError(
+                f"terms.actuated_dofs = {dofs} must name {nu} distinct dofs in [0, {nv}), one per row of S"
+            )
+        if S is not None:
+            expected = np.zeros((nu, nv))
+            expected[np.arange(nu), list(dofs)] = 1.0
+            if not np.array_equal(S != 0.0, expected != 0.0):
+                raise ValueError("terms.actuated_dofs does not match the nonzeros of terms.S (one per row, at "
+                                 "the actuator's dof); build terms with whole_body_terms or drop actuated_dofs")
+        actuated = tuple(sorted(dofs))
+        return cls(nu, nv, n_s, n_p, n_f, actuated, list(dofs) == list(actuated))
+
+    def s_mismatch(self, S: jax.Array) -> jax.Array:
+        """Traced check that S has this layout's structure: True where the reduced form would be wrong
+        (S acts on a dof outside `actuated`, or S[:, actuated] is not diagonal though `diagonal_S` says so)."""
+        un = np.asarray(self.unactuated, dtype=int)
+        bad = jnp.any(S[..., un] != 0.0) if un.size else jnp.zeros((), bool)
+        if self.diagonal_S:
+            D = S[..., np.asarray(self.actuated, dtype=int)]
+            off = ~np.eye(self.n_j, dtype=bool)
+            bad = bad | jnp.any(jnp.where(off, D, 0.0) != 0.0) | jnp.any(jnp.diagonal(D, axis1=-2, axis2=-1) == 0.0)
+        return bad
 
     # -- sizes ------------------------------------------------------------------------------------------
 

@@ -147,6 +147,16 @@ class Stack:
     def __post_init__(self) -> None:
         levels = tuple(tuple(level) if isinstance(level, (tuple, list)) else (level,) for level in self.levels)
         object.__setattr__(self, "levels", levels)
+        # "full" / "band" spell the enums too: compared by identity below, so coerce them here
+        for field, kind in (("formulation", Formulation), ("pinning", Pinning)):
+            value = getattr(self, field)
+            try:
+                object.__setattr__(self, field, kind(value))
+            except ValueError:
+                raise ValueError(f"Stack.{field} must be one of {[k.value for k in kind]} (or {kind.__name__}.X), "
+                                 f"got {value!r}") from None
+        if not self.task_tol > 0.0:
+            raise ValueError(f"Stack.task_tol must be > 0, got {self.task_tol}")
         if not levels or any(len(level) == 0 for level in levels):
             raise ValueError(f"Stack needs at least one level and no empty level, got {levels!r}")
         names = self.names
@@ -413,7 +423,7 @@ def solve_hierarchy(
         per level in the stack's order.
       weights: optional mapping task name → row weight (scalar or (m,), traced, ≥ 0) inside its level;
         weight 0 removes a row and releases its pin (e.g. the contact task of a support in flight).
-      layout: the static `Layout`; default `Layout.from_terms(terms)` (free joint first under jit).
+      layout: the static `Layout`; default `Layout.from_terms(terms)` (from `terms.actuated_dofs`).
 
     Returns:
       `HierarchySolution`. Differentiable in reverse mode with respect to every array of `terms`, `tasks`
@@ -498,7 +508,12 @@ def _prepare(stack, terms, tasks, weights, layout) -> _Prepared:
     J = jnp.where(row_ok[:, None], J, 0.0)
     b, w = jnp.where(row_ok, b, 0.0), jnp.where(row_ok, w, 0.0)
     level_bad = jnp.stack([jnp.any(~row_ok[row_level == k]) for k in range(K)])
-    rterms = reduce_terms(layout, terms) if stack.formulation is Formulation.REDUCED else None
+    rterms = None
+    if stack.formulation is Formulation.REDUCED:
+        rterms = reduce_terms(layout, terms)
+        # The reduced form trusts the layout's actuated dofs; hand-built terms under jit only have the
+        # free-joint-first guess (`Layout.from_terms`), so a traced S that disagrees fails every level.
+        level_bad = level_bad | layout.s_mismatch(terms.S)
     eps = jnp.asarray(stack.pin_tol, dtype)
     D = _variable_scale(stack, layout, terms, dtype)
     # Per-level structure as constant arrays, so that levels 1..K-1 share one compiled solve in a scan:

@@ -226,6 +226,12 @@ class FramePositionTask(_FrameBound):
         z = jnp.zeros(3, dt)
         return PointTarget(pos=fk.pos, vel=z, acc=z, kp=_vec(kp, 3, dt), kd=_vec(kd, 3, dt))
 
+    def contact_target(self, dtype=None) -> PointTarget:
+        """Zero-acceleration target of a point contact (a point foot): gains and feed-forward 0, b = −J̇_v q̇."""
+        dt = dtype or jnp.result_type(float)
+        z = jnp.zeros(3, dt)
+        return PointTarget(pos=z, vel=z, acc=z, kp=z, kd=z)
+
 
 @dataclasses.dataclass(frozen=True)
 class FrameOrientationTask(_FrameBound):

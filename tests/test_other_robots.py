@@ -1,0 +1,153 @@
+"""The hierarchy on robots other than the embedded humanoid, under `jit`: Gymnasium's humanoid (actuators
+out of dof order, so S is a permuted selection) and a quadruped (a passive ball joint, a geared slide joint
+whose actuator comes last, point feet on four supports, a 6-edge pyramid). Physical consistency is checked
+against C MuJoCo's mass matrix, bias forces and body Jacobians."""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+from mujoco import mjx
+
+import _robot_fixtures as fx
+import wbqp_jax as wb
+from wbqp_jax import dynamics as dyn
+from wbqp_jax.formulation import Layout
+from wbqp_jax.hierarchy import Formulation, Pinning
+
+ROBOTS = ("gym_humanoid", "quadruped")
+
+
+def _standing_qpos(robot) -> np.ndarray:
+    """The reference pose (keyframe or qpos0) lowered until the lowest contact point touches z = 0."""
+    mm = robot.mj_model
+    q = robot.keyframe_qpos().copy() if mm.nkey else mm.qpos0.copy()
+    md = mujoco.MjData(mm)
+    md.qpos[:] = q
+    mujoco.mj_kinematics(mm, md)
+    z = [(md.xpos[s.body_id] + s.points @ md.xmat[s.body_id].reshape(3, 3).T)[:, 2].min() for s in robot.supports]
+    q[2] -= min(z)
+    return q
+
+
+@functools.lru_cache(maxsize=None)
+def _setup(name):
+    robot = fx.ROBOTS[name]()
+    point_feet = robot.N_P == 1  # a point foot has no orientation to hold
+    Task = wb.FramePositionTask if point_feet else wb.FrameTask
+    feet = tuple(Task(dyn.frame(robot, s.body), name=s.body) for s in robot.supports)
+    com, posture = wb.ComTask(), wb.PostureTask.create(robot)
+    stack = wb.Stack(levels=(feet, (com,), (posture,)))
+
+    def inputs(m, qpos, qvel, active):
+        d = dyn.forward_terms(m, mjx.make_data(m).replace(qpos=qpos, qvel=qvel))
+        terms = dyn.whole_body_terms(robot, m, d, active)
+        targets = {f.name: f.contact_target(qpos.dtype) for f in feet}
+        targets["com"] = com.hold_target(robot, m, d, kp=50.0, kd=10.0).replace(acc=jnp.array([0.2, -0.1, 0.3]))
+        targets["posture"] = posture.hold_target(robot, m, d, kp=30.0, kd=8.0)
+        tasks = {t.name: t.evaluate(robot, m, d, targets[t.name]) for t in (*feet, com, posture)}
+        return terms, tasks
+
+    rng = np.random.default_rng(3)
+    qpos = _standing_qpos(robot)
+    qvel = 0.05 * rng.standard_normal(robot.nv)
+    return robot, stack, jax.jit(inputs), jnp.asarray(qpos), jnp.asarray(qvel)
+
+
+@functools.lru_cache(maxsize=None)
+def _solve(stack):
+    return jax.jit(lambda terms, tasks: wb.solve_hierarchy(stack, terms, tasks))
+
+
+def _c_dynamics_residual(robot, qpos, qvel, sol) -> float:
+    """‖M q̈ + qfrc_bias − qfrc_passive − Sᵀτ − Σ_i J_iᵀ F_i‖∞ with C MuJoCo's M, bias and body Jacobians
+    (F_i = [moment; force] at the support body's origin, world axes)."""
+    mm = robot.mj_model
+    md = fx.mj_data(robot, np.asarray(qpos), np.asarray(qvel))
+    M = np.zeros((mm.nv, mm.nv))
+    mujoco.mj_fullM(mm, md, M)
+    gen = robot.S.T @ np.asarray(sol.tau)
+    for i, s in enumerate(robot.supports):
+        jp, jr = np.zeros((3, mm.nv)), np.zeros((3, mm.nv))
+        mujoco.mj_jacBody(mm, md, jp, jr, s.body_id)
+        gen = gen + np.vstack([jr, jp]).T @ np.asarray(sol.F_s[i])
+    return float(np.abs(M @ np.asarray(sol.qdd) + md.qfrc_bias - md.qfrc_passive - gen).max())
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_jitted_hierarchy_on_other_robots_matches_c_mujoco(name):
+    robot, stack, inputs, qpos, qvel = _setup(name)
+    terms, tasks = inputs(robot.m, qpos, qvel, jnp.ones(robot.N_S))
+    assert terms.actuated_dofs == robot.actuated_dofs  # static: survives jit
+    sol = _solve(stack)(terms, tasks)
+    assert np.all(np.asarray(sol.status) == wb.Status.SOLVED), sol.status
+    assert _c_dynamics_residual(robot, qpos, qvel, sol) < 1e-6
+    assert np.all(np.asarray(sol.tau) >= robot.tau_min - 1e-6) and np.all(np.asarray(sol.tau) <= robot.tau_max + 1e-6)
+    assert np.all(np.asarray(sol.F_s)[:, 5] > 0)  # every support pushes on the ground
+    # outside jit, a layout read from the concrete S (hand-built terms: no actuated_dofs) gives the same answer
+    eager = wb.solve_hierarchy(stack, terms.replace(actuated_dofs=None), tasks)
+    np.testing.assert_allclose(eager.tau, sol.tau, atol=1e-7)
+    np.testing.assert_allclose(eager.qdd, sol.qdd, atol=1e-7)
+
+
+@pytest.mark.parametrize("name", ROBOTS)
+def test_full_formulation_agrees_on_other_robots(name):
+    robot, stack, inputs, qpos, qvel = _setup(name)
+    terms, tasks = inputs(robot.m, qpos, qvel, jnp.ones(robot.N_S))
+    red = _solve(stack)(terms, tasks)
+    full = _solve(wb.Stack(levels=stack.levels, formulation="full"))(terms, tasks)
+    assert np.all(np.asarray(full.status) == wb.Status.SOLVED), full.status
+    for a, b in ((red.tau, full.tau), (red.qdd, full.qdd), (red.F_s, full.F_s)):
+        np.testing.assert_allclose(a, b, atol=1e-4 * (1 + float(jnp.max(jnp.abs(b)))))
+
+
+def test_batched_contact_states_on_the_quadruped():
+    """One jit(vmap) over lanes with four, three and two feet down (the contact schedule is traced data)."""
+    robot, stack, inputs, qpos, qvel = _setup("quadruped")
+    active = jnp.asarray([[1, 1, 1, 1], [1, 1, 1, 0], [1, 0, 0, 1]], dtype=qpos.dtype)
+    terms, tasks = jax.vmap(lambda a: inputs(robot.m, qpos, qvel, a))(active)
+    weights = {s.body: active[:, i] for i, s in enumerate(robot.supports)}  # a lifted foot's task is off
+    sol = jax.jit(jax.vmap(lambda t, tt, w: wb.solve_hierarchy(stack, t, tt, w)))(terms, tasks, weights)
+    assert np.all(np.asarray(sol.status) == wb.Status.SOLVED), sol.status
+    for k in range(3):
+        lane = jax.tree_util.tree_map(lambda x: x[k], sol)
+        assert _c_dynamics_residual(robot, qpos, qvel, lane) < 1e-6
+        off = np.asarray(active[k]) == 0
+        np.testing.assert_array_equal(np.asarray(lane.F_s)[off], 0.0)  # no force through a lifted foot
+
+
+def test_hand_built_terms_under_jit_with_a_permuted_S_fail_loudly():
+    """Terms without `actuated_dofs` under jit fall back to the free-joint-first layout; a traced S that
+    disagrees is reported as NUMERICAL_ERROR on every level (never silently wrong torques)."""
+    robot, stack, inputs, qpos, qvel = _setup("gym_humanoid")
+    terms, tasks = inputs(robot.m, qpos, qvel, jnp.ones(robot.N_S))
+    sol = _solve(stack)(terms.replace(actuated_dofs=None), tasks)
+    assert np.all(np.asarray(sol.status) == wb.Status.NUMERICAL_ERROR), sol.status
+    assert np.all(np.asarray(sol.fallback)) and np.all(np.isfinite(np.asarray(sol.tau)))
+
+
+def test_layout_from_terms_reads_and_checks_actuated_dofs():
+    robot, _, inputs, qpos, qvel = _setup("quadruped")
+    terms, _ = inputs(robot.m, qpos, qvel, jnp.ones(robot.N_S))
+    L = Layout.from_terms(terms)
+    assert L.actuated == tuple(sorted(robot.actuated_dofs)) and not L.diagonal_S  # the slide's motor comes last
+    assert set(L.unactuated) == set(range(6)) | {6, 7, 8}  # the floating base and the passive ball joint
+    assert L == Layout.from_terms(terms.replace(actuated_dofs=None))  # same as read from the concrete S
+    with pytest.raises(ValueError, match="does not match the nonzeros"):
+        Layout.from_terms(terms.replace(actuated_dofs=tuple(reversed(robot.actuated_dofs))))
+    with pytest.raises(ValueError, match="distinct dofs"):
+        Layout.from_terms(terms.replace(actuated_dofs=robot.actuated_dofs[:-1]))
+
+
+def test_stack_accepts_enum_values_as_strings():
+    s = wb.Stack(levels=(("a",),), formulation="full", pinning="equality", pin_tol=0.0)
+    assert s.formulation is Formulation.FULL and s.pinning is Pinning.EQUALITY
+    with pytest.raises(ValueError, match=r"Stack.formulation must be one of \['reduced', 'full'\]"):
+        wb.Stack(levels=(("a",),), formulation="fulll")
+    with pytest.raises(ValueError, match="task_tol"):
+        wb.Stack(levels=(("a",),), task_tol=0.0)
