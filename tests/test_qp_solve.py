@@ -193,6 +193,24 @@ def test_no_strict_interior():
     np.testing.assert_allclose(C[0] @ np.asarray(sol.x), 0.1, atol=1e-8)
 
 
+@pytest.mark.parametrize("eta, c2", [(1e-5, 5.0), (1e-6, 25.0)])
+def test_nearly_dependent_bands_with_huge_duals(eta, c2):
+    """Two thin bands on rows that differ by η (pins of a hierarchy level on nearly dependent task rows):
+    |x₁| ≤ ε and |x₁ + η x₂| ≤ ε cap x₂ at 2ε/η, and the pull toward x₂ = c₂ needs duals ≈ (c₂ − 2ε/η)/η,
+    3e5 and 5e6 here. At δ_min = 1e-8 the duals grew by only r_p/δ per iteration: MAX_ITER with both bands
+    violated. The stall test lowers δ's floor (interior_point.DELTA_STALL_F64)."""
+    eps = 1e-5
+    qp = QP(P=np.eye(3), q=-np.array([0.0, c2, 1.0]), A=np.array([[0.0, 0.0, 1.0]]), b=np.array([0.5]),
+            C=np.array([[1.0, 0.0, 0.0], [1.0, eta, 0.0]]), l=np.full(2, -eps), u=np.full(2, eps))
+    sol = solve_qp(qp, solver=InteriorPoint(tol=1e-8, max_iter=200))
+    assert int(sol.status) == Status.SOLVED
+    np.testing.assert_allclose(sol.x, [-eps, 2 * eps / eta, 0.5], atol=1e-7)
+    x_ref, _, _ = clarabel_solve(qp)
+    np.testing.assert_allclose(sol.x, x_ref, atol=1e-6)
+    expect = (c2 - 2 * eps / eta) / eta  # stationarity in x₂: c₂ − x₂ = η z₂
+    np.testing.assert_allclose(sol.z, [-expect, expect], rtol=1e-6)
+
+
 def _status_family():
     """Same-shape QPs (n=2, 1 row): healthy, primal infeasible, unbounded, NaN data."""
     P = np.diag([1.0, 1.0])

@@ -57,6 +57,9 @@ class IPState:
     z: jax.Array        # their nonnegative duals (0 where masked)
     rho: jax.Array
     delta: jax.Array
+    delta_floor: jax.Array  # current floor of δ: prm.delta_min, lowered while the primal residual stalls
+    primal: jax.Array       # primal residual of the iterate (contract units), for the stall test
+    stalls: jax.Array       # consecutive iterations of that stall
     k: jax.Array
     status: jax.Array
     done: jax.Array
@@ -71,6 +74,7 @@ class _Params:
     rtol: float = static_field()
     rho_min: float = static_field()
     delta_min: float = static_field()
+    delta_stall: float = static_field()  # lowest δ floor when the primal residual stalls (= delta_min: off)
     boost: float = static_field()     # relative diagonal boost of the factor (float32 pivots)
     refine: int = static_field()      # refinement steps of each Newton solve against the unboosted matrix
     floor: float = static_field()     # floor on slacks and duals
@@ -83,6 +87,16 @@ class _Params:
 
 
 RUIZ_ITERS_F64 = 4
+DELTA_STALL_F64 = 1e-12
+"""Float64: the lowest floor of δ once the primal residual stalls at δ_min. The proximal step moves each
+dual by about r_p/δ per iteration, so an optimum whose duals are ~1e7 (pins nearly dependent on each
+other: the two feet of an ankle-less humanoid, straight legs) was out of reach at δ_min = 1e-8 (primal
+residual stuck at 1e-5, MAX_ITER; PIQP declared it infeasible); with the floor dropped to this value after
+a stall it solves in 71 iterations (benchmarks/RESULTS.md, "Other robots"). At 1e-14 the normal form's
+AᵀA/δ lost that factor (NUMERICAL_ERROR)."""
+STALL_STEPS = 3
+"""Iterations in a row with the primal residual above 0.9× its last value (δ at its floor) that count as
+a stall. With 1, ordinary runs of the WBC cascade changed too (one more iteration on some levels)."""
 FLOAT32_BOOST = 1e-6
 """Relative diagonal boost of the float32 factors (≈ 8 unit roundoffs). Refinement is a fixed-point
 iteration with the boosted factor, so it contracts slowly along directions whose curvature is below
@@ -94,6 +108,7 @@ stalled at MAX_ITER (Newton directions off, the gap stuck near 1e-3), with 1e-6 
 def _params(cfg: InteriorPoint, dtype) -> _Params:
     is64 = np.dtype(dtype) == np.float64
     tol, rtol = _default_tol(dtype, cfg.tol, cfg.rtol)
+    delta_min = cfg.delta_min if cfg.delta_min is not None else (1e-8 if is64 else 1e-3)
     schur = (cfg.kkt == "schur") if cfg.kkt is not None else not is64
     # float32's normal form holds AᵀA/δ (δ ≥ 1e-3) next to P: a cost scaled below P's size loses
     # P's small directions there (every full WBC level of tests/test_qp_float32.py at MAX_ITER)
@@ -101,7 +116,8 @@ def _params(cfg: InteriorPoint, dtype) -> _Params:
     return _Params(
         tol=tol, rtol=rtol,
         rho_min=cfg.rho_min if cfg.rho_min is not None else (1e-8 if is64 else 1e-6),
-        delta_min=cfg.delta_min if cfg.delta_min is not None else (1e-8 if is64 else 1e-3),
+        delta_min=delta_min,
+        delta_stall=min(DELTA_STALL_F64, delta_min) if is64 else delta_min,
         boost=0.0 if is64 else FLOAT32_BOOST,
         refine=cfg.refine if cfg.refine is not None else (0 if is64 else 2),
         floor=1e-30 if is64 else 1e-18,
@@ -425,7 +441,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     status0 = jnp.select([~ok_inputs, impossible, conv0],
                          [Status.NUMERICAL_ERROR, Status.PRIMAL_INFEASIBLE, Status.SOLVED], Status.MAX_ITER)
     state = IPState(
-        x=x0, y=y0, s=s0, z=z0, rho=rho0, delta=delta0, k=jnp.zeros((), jnp.int32),
+        x=x0, y=y0, s=s0, z=z0, rho=rho0, delta=delta0, delta_floor=jnp.asarray(prm.delta_min, dtype),
+        primal=r0.primal, stalls=jnp.zeros((), jnp.int32), k=jnp.zeros((), jnp.int32),
         status=status0.astype(jnp.int32), done=(~ok_inputs) | impossible | conv0, pr=pr0,
     )
 
@@ -465,7 +482,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         s = jnp.where(mask > 0, jnp.maximum(st.s + alpha * ds, floor), 1.0)
         z = mask * jnp.maximum(st.z + alpha * dz, floor)
         rho = jnp.maximum(prm.rho_min, (1.0 - alpha) * st.rho)
-        delta = jnp.maximum(prm.delta_min, (1.0 - alpha) * st.delta)
+        delta = jnp.maximum(st.delta_floor, (1.0 - alpha) * st.delta)
 
         finite = jnp.all(jnp.isfinite(jnp.concatenate([x, y, s, z])))
         pr = prods(x, y, z)
@@ -475,13 +492,25 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         pinf &= ~(r.primal <= tol + rtol * r.primal_scale)
         dinf &= ~(r.dual <= tol + rtol * r.dual_scale)
         k = st.k + 1
+        # Stall of the primal residual with δ already at its floor: the duals cannot grow fast enough
+        # (DELTA_STALL_F64). After STALL_STEPS such iterations in a row, drop the floor to DELTA_STALL_F64
+        # and take it at once. A no-op in float32 and on runs whose primal residual keeps falling: on the WBC cascade
+        # (128 benchmark states) no iterate changes.
+        stalling = ((r.primal > tol + rtol * r.primal_scale) & (r.primal > 0.9 * st.primal)
+                    & (st.delta <= st.delta_floor) & (st.delta_floor > prm.delta_stall))
+        stalls = jnp.where(stalling, st.stalls + 1, 0)
+        lower = stalls >= STALL_STEPS
+        delta_floor = jnp.where(lower, prm.delta_stall, st.delta_floor)
+        delta = jnp.where(lower, delta_floor, delta)
+        stalls = jnp.where(lower, 0, stalls)
         status = jnp.select(
             [~finite, conv, pinf, dinf],
             [Status.NUMERICAL_ERROR, Status.SOLVED, Status.PRIMAL_INFEASIBLE, Status.DUAL_INFEASIBLE],
             Status.MAX_ITER,
         ).astype(jnp.int32)
         done = ~finite | conv | pinf | dinf
-        new = IPState(x=x, y=y, s=s, z=z, rho=rho, delta=delta, k=k, status=status, done=done, pr=pr)
+        new = IPState(x=x, y=y, s=s, z=z, rho=rho, delta=delta, delta_floor=delta_floor, primal=r.primal,
+                      stalls=stalls, k=k, status=status, done=done, pr=pr)
         # A non-finite step is rejected: keep the last finite iterate (but count and flag it).
         keep = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), new, st)
         return keep.replace(k=k, status=status, done=done)

@@ -65,7 +65,11 @@ class InteriorPoint:
         `rho_min`, `delta_min`.
       rho_min, delta_min: floors of the proximal weights. None → 1e-8 / 1e-8 in float64 and
         1e-6 / 1e-3 in float32: the step matrix holds AᵀA/δ and Jᵀ W⁻¹ J (W⁻¹ ≤ 1/δ) next to P + ρI,
-        and its Cholesky factor must stay accurate in the working precision.
+        and its Cholesky factor must stay accurate in the working precision. Float64 lowers δ's floor
+        to 1e-12 once the primal residual has stalled for 3 iterations with δ at `delta_min` (it falls
+        by less than 10 % each): the proximal step moves each dual by about r_p/δ per iteration, too
+        little when the optimal duals are ~1e5–1e7 (thin bands on nearly dependent rows, as the
+        pins of a hierarchy level on nearly singular tasks). Converging runs never meet the test.
       refine: iterative-refinement steps per Newton solve (None → 0 in float64, 2 in float32, where
         the factor also gets a 1e-6 relative diagonal boost that refinement removes).
       infeasibility_tol: relative tolerance of the primal/dual infeasibility certificates.
