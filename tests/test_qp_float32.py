@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from _qp_fixtures import clarabel_solve, objective, planted, wbc_batch
+from _qp_fixtures import clarabel_solve, mpc, objective, planted, wbc_batch
 from wbqp_jax import QP, Status
 from wbqp_jax.qp import ADMM, InteriorPoint, solve_qp
 
@@ -87,6 +87,26 @@ def test_float32_equality_against_box_is_primal_infeasible():
     assert np.all(status == Status.PRIMAL_INFEASIBLE), status
     assert np.all(np.asarray(sol.iterations) <= 20), np.asarray(sol.iterations)
     assert np.all(np.isfinite(np.asarray(sol.x)))
+
+
+def test_float32_mpc_equalities_fix_what_P_leaves_free():
+    """float32, 6 linear-MPC problems (OSQP benchmarks' Control class, `_qp_fixtures.mpc`) in one batch:
+    every one SOLVED, objective within 1e-4 of Clarabel's. Zero state weights leave P singular where
+    only the dynamics rows fix the states; the Schur form's K_p = P + ρI + JᵀW⁻¹J held those directions
+    by ρ = 1e-6 alone, and without the augmentation γAᵀA (`InteriorPoint.augment=0`) most of them
+    stall at MAX_ITER with the equality residual near 1e-4."""
+    rng = np.random.default_rng(1)
+    qps = [mpc(rng) for _ in range(6)]
+    batch = _f32(jax.tree_util.tree_map(lambda *a: np.stack(a), *qps))
+    sol = jax.jit(jax.vmap(solve_qp))(batch)
+    assert np.all(np.asarray(sol.status) == Status.SOLVED), np.asarray(sol.status)
+    for i, qp in enumerate(qps):
+        _, f_ref, st = clarabel_solve(qp, tol=1e-10)
+        assert st == "Solved"
+        f = objective(qp, np.asarray(sol.x[i], np.float64))
+        assert abs(f - f_ref) <= 1e-4 * max(1.0, abs(f_ref)), (i, f, f_ref)
+    off = jax.jit(jax.vmap(lambda p: solve_qp(p, InteriorPoint(augment=0.0))))(batch)
+    assert np.sum(np.asarray(off.status) == Status.MAX_ITER) >= 2, np.asarray(off.status)
 
 
 @pytest.fixture(scope="module", params=["full", "reduced"])

@@ -335,5 +335,7 @@ def test_validation_messages():
         InteriorPoint(max_iter=0)
     with pytest.raises(ValueError, match="cost_ratio"):
         InteriorPoint(cost_ratio=0.0)
+    with pytest.raises(ValueError, match="augment"):
+        InteriorPoint(augment=-1.0)
     with pytest.raises(ValueError, match=r"float16.*astype\(jnp.float32\)"):
         solve_qp(QP(P=jnp.eye(3, dtype=jnp.float16), q=jnp.ones(3, jnp.float16)))

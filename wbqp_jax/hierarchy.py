@@ -180,7 +180,10 @@ class Stack:
 
         float64: pin_tol 1e-5, reg 1e-5, reg_final 1e-4, the solver as given except that an
         `InteriorPoint.cost_ratio` left unset becomes `inf` (both dtypes): the level QPs are row- and
-        variable-scaled here, and every closed-loop behaviour was validated with the cost scaled by P alone.
+        variable-scaled here, and every closed-loop behaviour was validated with the cost scaled by P alone;
+        likewise an unset `InteriorPoint.augment` becomes 0 (the level QPs' P carries `reg`, so K_p is
+        never singular; on 3 × 64 benchmark states in float32 the augmentation changed no lane's status
+        and moved level 1's mean iterations by −0.1 to +0.6).
         float32: pin_tol 1e-2, the same reg 1e-5 / reg_final 1e-4, and `InteriorPoint.delta_min` 1e-5
         unless set. Why (H100 and CPU runs, benchmarks/RESULTS.md): with the solver's generic float32 floor
         δ_min = 1e-3 the pinned lower levels of the humanoid's 4-level stack stalled at MAX_ITER in 42 % of
@@ -204,6 +207,8 @@ class Stack:
             solver = dataclasses.replace(solver, delta_min=1e-5)
         if isinstance(solver, InteriorPoint) and solver.cost_ratio is None:
             solver = dataclasses.replace(solver, cost_ratio=math.inf)
+        if isinstance(solver, InteriorPoint) and solver.augment is None:
+            solver = dataclasses.replace(solver, augment=0.0)
         pick = lambda v, a, b: v if v is not None else (a if is64 else b)  # noqa: E731
         return dataclasses.replace(
             self,

@@ -25,8 +25,10 @@ rows diagonal. The step goes τ = max(0.99, 1 − μ) of the way to the boundary
 
     (A X + δI) dy = A K_p⁻¹ f₁ − f₂,     dx = K_p⁻¹ f₁ − X dy
 
-which never adds AᵀA/δ (≥ 1e3 ‖A‖² at the float32 floor of δ) to P's small eigenvalues. Refinement
-steps (float32) correct both block equations against the unboosted matrices.
+which never adds AᵀA/δ (≥ 1e3 ‖A‖² at the float32 floor of δ) to P's small eigenvalues. K_p is
+augmented by γAᵀA at A's own scale (`InteriorPoint.augment`; S gets the factor 1 − γδ), so that the
+directions fixed by the equalities alone are not left to ρ. Refinement steps (float32) correct both
+block equations against the unboosted matrices.
 
 Batching: the loop is a `lax.while_loop` whose condition is per-lane "not done"; under `vmap` JAX runs
 the body while any lane is active and keeps done lanes' state unchanged (select by the per-lane
@@ -84,6 +86,7 @@ class _Params:
     cholesky: str = static_field()    # factorization method (wbqp_jax.qp.cholesky)
     cost_ratio: float = static_field()  # largest ‖q‖∞ / ‖P‖ kept by the cost scaling (kkt.ruiz)
     ds_compl: bool = static_field()   # slack step of near-active rows from the complementarity row
+    augment: float = static_field()   # augmented-Lagrangian weight of the Schur form (0: off)
 
 
 RUIZ_ITERS_F64 = 4
@@ -129,6 +132,7 @@ def _params(cfg: InteriorPoint, dtype) -> _Params:
         cholesky=cfg.cholesky,
         cost_ratio=cfg.cost_ratio if cfg.cost_ratio is not None else cost_ratio,
         ds_compl=not is64,
+        augment=(cfg.augment if cfg.augment is not None else 1.0) if schur else 0.0,
     )
 
 
@@ -243,6 +247,13 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     me_it, mi_it = d.m_eq, d.m_in
     eye = jnp.eye(n, dtype=dtype)
     ATA = None if prm.schur else mm(d.A.T, d.A)  # fixed across iterations; only 1/δ changes
+    aug = bool(prm.schur and prm.augment and me_it)
+    if aug:
+        # Schur form, augmented: K_p + γAᵀA (γ in units of A's largest column), capped so that
+        # 1 − γδ ≥ ½ for every δ of the run (δ never exceeds its start or its floor)
+        ATA = mm(d.A.T, d.A)
+        gamma = jnp.minimum(prm.augment / jnp.maximum(jnp.max(jnp.diag(ATA)), jnp.finfo(dtype).tiny),
+                            0.5 / max(cfg.delta_init, prm.delta_min))
     # Stacked blocks, so that an iteration needs few (larger) matrix products: XLA:CPU pays a fixed
     # overhead per operation that dominates the arithmetic at these sizes.
     G = jnp.concatenate([d.A, d.C])       # [A; C]
@@ -338,6 +349,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         Kp = d.P + rho * eye + kkt.JT_D_J(d, w)
         if not prm.schur:
             Kp = Kp + ATA / delta
+        elif aug:
+            Kp = Kp + gamma * ATA
         # Pivots of a Cholesky in precision eps fail below ~eps·K_ii; a diagonal boost of
         # boost·K_ii (≫ eps) keeps the factor defined, and `refine` steps against the unboosted
         # matrix recover the step. Like ρ and δ it changes only the step, never the fixed point.
@@ -347,7 +360,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         if not prm.schur or me_it == 0:
             return L, None, None
         X = kkt.chol_solve(L, d.A.T)
-        S = mm(d.A, X)
+        S = (1.0 - gamma * delta) * mm(d.A, X) if aug else mm(d.A, X)
         S = 0.5 * (S + S.T) + delta * jnp.eye(me_it, dtype=dtype)
         if prm.boost:
             S = S + jnp.diag(prm.boost * jnp.diag(S))
@@ -359,9 +372,14 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         if LS is None:
             dx = kkt.chol_solve(L, f1 + mm(d.A.T, f2) / delta)
             return dx, (mm(d.A, dx) - f2) / delta
-        u = kkt.chol_solve(L, f1)
+        # with γ: (K_p + γAᵀA) dx + (1 − γδ) Aᵀdy = f1 + γAᵀf2 is the first block plus γAᵀ × the second
+        if not aug:
+            u = kkt.chol_solve(L, f1)
+            dy = kkt.chol_solve(LS, mm(d.A, u) - f2)
+            return u - mm(X, dy), dy
+        u = kkt.chol_solve(L, f1 + gamma * mm(d.A.T, f2))
         dy = kkt.chol_solve(LS, mm(d.A, u) - f2)
-        return u - mm(X, dy), dy
+        return u - (1.0 - gamma * delta) * mm(X, dy), dy
 
     def direction(F, st, r_d, r_eq, r_c, w, r_sz):
         z_safe = jnp.where(mask > 0, st.z, 1.0)

@@ -23,6 +23,7 @@ terms that make up the residual (e.g. ‖Px‖, ‖q‖, ‖Aᵀy‖, … for th
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 
@@ -93,6 +94,17 @@ class InteriorPoint:
         rank-deficient `A` returns `NUMERICAL_ERROR` with this option: use the default then).
       kkt: `"normal"` or `"schur"` (see above); None → "normal" in float64, "schur" in float32.
         Both solve the same regularized Newton system, so the iterates agree up to rounding.
+      augment: weight γ of the augmented-Lagrangian term of the Schur form, in units of A's largest
+        column: K_p + γ̂ AᵀA is factored (γ̂ = augment / maxⱼ (AᵀA)ⱼⱼ of the scaled problem) and
+        S = (1 − γ̂δ) A (K_p + γ̂AᵀA)⁻¹ Aᵀ + δI, which is the same Newton system rewritten (the
+        equality block added γ̂ times to the first). Without it K_p is near singular wherever P is
+        and no bound is active, only ρ holds those directions, and a problem whose equalities
+        alone fix them (MPC: states with zero cost tied by the dynamics) stalled at MAX_ITER in
+        float32 with its equality residual at 1e-4 (4 of 6 OSQP-benchmark control problems; Huber
+        fitting took 42 iterations, now 8; benchmarks/RESULTS.md). The added term has A's own
+        scale (unlike the normal form's AᵀA/δ), so P's small directions in null(A) keep their
+        precision. None → 1; 0 turns it off (`Stack.resolve` does: its level QPs carry a
+        regularization of P and were validated without it). Ignored by the normal form.
       cholesky: how the step matrices are factored (`wbqp_jax.qp.cholesky`): `"xla"` (LAPACK on the
         CPU, cuSOLVER / cuBLAS batched kernels on a GPU) or `"fused"` (one Pallas kernel per lane
         that factors and inverts in registers, a second one per vector solve, matrix products for
@@ -119,9 +131,13 @@ class InteriorPoint:
     eliminate_equalities: bool = False
     kkt: str | None = None
     cholesky: str = "xla"
+    augment: float | None = None
 
     def __post_init__(self):
         _check_positive(self, "max_iter", "rho_init", "delta_init", "infeasibility_tol")
+        if self.augment is not None and not (math.isfinite(self.augment) and self.augment >= 0):
+            raise ValueError(f"InteriorPoint(augment={self.augment!r}) must be a finite number >= 0 "
+                             "(0: no augmentation) or None (the default, 1).")
         _check_optional_positive(self, "tol", "rtol", "rho_min", "delta_min", "refine")
         if self.cost_ratio is not None and not self.cost_ratio > 0:
             raise ValueError(f"InteriorPoint(cost_ratio={self.cost_ratio!r}) must be > 0 (math.inf: no "
