@@ -4,7 +4,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from _qp_fixtures import clarabel_solve, kkt_residuals, objective, planted, stack, wbc_level
+from _qp_fixtures import clarabel_solve, kkt_residuals, mpc, objective, planted, stack, wbc_level
 from test_qp_solve import _status_family
 from wbqp_jax import QP, Status
 from wbqp_jax.qp import ADMM, InteriorPoint, solve_qp
@@ -29,6 +29,22 @@ def test_planted_and_wbc_against_clarabel():
         assert abs(objective(qp, sol.x) - obj_ref) <= 1e-7 * max(1.0, abs(obj_ref))
         prim, dual = kkt_residuals(qp, sol)
         assert prim <= 1e-8 and dual <= 1e-8
+
+
+def test_float32_with_equality_rows():
+    """float32, default ADMM, one vmapped batch of 6 planted problems (10 equality rows each) and 3
+    linear-MPC problems: every one SOLVED, objective within 1e-3 of the float64 reference. With OSQP's
+    ρ multiplier of 1e3 on equality rows, ρ_eq times float32's round-off of A x̃ entered y every
+    iteration and the residuals stalled near 5e-4 (MAX_ITER); float32 uses 10 (`RHO_EQ_SCALE_F32`)."""
+    rng = np.random.default_rng(5)
+    f32 = jax.jit(jax.vmap(lambda p: solve_qp(p, ADMM())))
+    for qps in ([planted(rng, 40, 10, 30)[0] for _ in range(6)], [mpc(rng, nx=4, T=6) for _ in range(3)]):
+        sol = f32(jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), stack(qps)))
+        assert np.all(np.asarray(sol.status) == Status.SOLVED), (np.asarray(sol.status), np.asarray(sol.iterations))
+        for i, q in enumerate(qps):
+            _, f_ref, st = clarabel_solve(q, tol=1e-10)
+            assert st == "Solved"
+            assert abs(objective(q, np.asarray(sol.x[i], np.float64)) - f_ref) <= 1e-3 * max(1.0, abs(f_ref)), i
 
 
 def test_statuses_under_vmap():

@@ -9,7 +9,8 @@ diagonal. Each iteration (OSQP Alg. 1, in the reduced form of its §3.1)::
     z_{k+1} = Π_[l̃,ũ](α z̃ + (1 − α) z_k + R⁻¹ y_k)                            (line 6)
     y_{k+1} = y_k + R (α z̃ + (1 − α) z_k − z_{k+1})                            (line 7)
 
-with R = diag(ρ_i): ρ on inequality rows, 1e3 ρ on equality rows (l̃ = ũ), 1e-6 on free rows.
+with R = diag(ρ_i): ρ on inequality rows, 1e3 ρ on equality rows (l̃ = ũ; 10 ρ in float32,
+`RHO_EQ_SCALE_F32`), 1e-6 on free rows.
 The problem is Ruiz-equilibrated first (OSQP §5.1; box rows stay identity by scaling them with the
 inverse column scaling); residuals and status are always evaluated on the original problem.
 
@@ -35,6 +36,11 @@ from wbqp_jax.qp.problem import Solution, Status
 from wbqp_jax.qp.solvers import ADMM, _default_tol
 
 RHO_MIN, RHO_MAX, RHO_EQ_SCALE = 1e-6, 1e6, 1e3
+RHO_EQ_SCALE_F32 = 10.0
+"""float32's ρ multiplier of equality rows. Each iteration adds ρ_eq (A x̃ − b) to y, so ρ_eq times
+float32's round-off of A x̃ is noise in y that the residuals cannot fall below: with OSQP's 1e3 every
+problem of `benchmarks/qp_robustness.py` but a few ended at MAX_ITER with residuals stuck near 5e-4
+(also 2 of 7 OSQP-benchmark classes); with 10 they solve (benchmarks/RESULTS.md)."""
 RHO_ADAPT_TOL = 5.0  # OSQP default: rho changes only by more than this factor
 
 
@@ -66,7 +72,8 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
     hi = jnp.concatenate([ds.b, ds.u, ds.ub])
     is_eq = lo == hi
     free = ~jnp.isfinite(lo) & ~jnp.isfinite(hi)
-    rho_scale = jnp.where(is_eq, RHO_EQ_SCALE, jnp.where(free, RHO_MIN, 1.0)).astype(dtype)
+    rho_eq = RHO_EQ_SCALE if is64 else RHO_EQ_SCALE_F32
+    rho_scale = jnp.where(is_eq, rho_eq, jnp.where(free, RHO_MIN, 1.0)).astype(dtype)
     eye = jnp.eye(n, dtype=dtype)
     sigma = jnp.asarray(cfg.sigma, dtype)
     alpha = jnp.asarray(cfg.alpha, dtype)
