@@ -329,6 +329,10 @@ def test_validation_messages():
         solve_qp(QP(P=P, l=np.zeros(3)))
     with pytest.raises(ValueError, match="not symmetric"):
         solve_qp(QP(P=np.triu(np.ones((3, 3)))))
+    with pytest.raises(ValueError, match="not positive semidefinite"):
+        solve_qp(QP(P=np.diag([1.0, -1.0, 0.0]), lb=-np.ones(3), ub=np.ones(3)))
+    M = np.random.default_rng(0).normal(size=(2, 30))  # rank 2: eigenvalues ~ -1e-15 are round-off, accepted
+    assert int(solve_qp(QP(P=M.T @ M, q=np.ones(30), lb=-np.ones(30), ub=np.ones(30))).status) == Status.SOLVED
     with pytest.raises(TypeError, match="InteriorPoint"):
         solve_qp(QP(P=P), solver="ipm")
     with pytest.raises(ValueError, match="max_iter"):

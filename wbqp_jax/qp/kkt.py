@@ -97,7 +97,8 @@ def canonicalize(qp: QP) -> Dense:
     """Validate `qp` and fill absent blocks. Raises `ValueError` with a fix-it message.
 
     Shapes are always checked (they are static even under `jit`/`vmap`); value checks (NaN, l > u,
-    lb > ub, asymmetric P) run only on concrete inputs, since traced values are unknown at trace time.
+    lb > ub, asymmetric or indefinite P) run only on concrete inputs, since traced values are unknown at
+    trace time.
     Upper bounds ≥ `INF_BOUND` (1e20) and lower bounds ≤ −1e20 become ±inf (no bound).
     A traced NaN makes the solver return `Status.NUMERICAL_ERROR` instead.
     """
@@ -207,6 +208,21 @@ def _check_values(given):
             raise ValueError(
                 f"QP.P is not symmetric (max |P - Pᵀ| = {asym:.3g}); pass ½(P + Pᵀ) — the objective only sees the symmetric part."
             )
+        if P.size:
+            # convexity: the solvers' step matrices assume P ⪰ 0, and on an indefinite P they return
+            # NaN (no bounds) or a KKT point that may not be the minimum, marked SOLVED (bounds)
+            Ps = 0.5 * (P + P.T)
+            dt = conc["P"].dtype
+            eps = float(np.finfo(dt).eps) if np.issubdtype(dt, np.floating) else float(np.finfo(np.float64).eps)
+            slack = 100 * P.shape[0] * eps * max(1.0, float(np.max(np.abs(P))))
+            try:  # a Cholesky of P + slack·I is ~25x cheaper than the eigenvalues
+                np.linalg.cholesky(Ps + slack * np.eye(P.shape[0]))
+            except np.linalg.LinAlgError:
+                lam = float(np.linalg.eigvalsh(Ps)[0])
+                raise ValueError(
+                    f"QP.P is not positive semidefinite (smallest eigenvalue {lam:.3g}); the solvers need a convex "
+                    "QP. Check the sign of P, or drop the concave part."
+                ) from None
 
 
 def finite_inputs(d: Dense) -> jax.Array:
