@@ -7,7 +7,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from wbqp_jax.qp.problem import QP
-from wbqp_jax.qp.problems import planted, stack, wbc_batch, wbc_level  # noqa: F401  (re-exported)
+from wbqp_jax.qp.problems import mpc, planted, stack, wbc_batch, wbc_level  # noqa: F401  (re-exported)
 from wbqp_jax.qp.solve import solve_qp
 
 TRACES: dict = {}
@@ -110,30 +110,3 @@ def kkt_residuals(qp: QP, sol):
     prim = max(prim, np.maximum(np.maximum(lo - x, x - hi), 0).max(initial=0.0))
     return prim, np.abs(r).max(initial=0.0)
 
-
-def mpc(rng, nx: int = 6, T: int = 8) -> QP:
-    """Linear MPC in the manner of the OSQP benchmarks' Control class (Stellato et al. 2020), dense.
-
-    Variables z = (x_0 … x_T, u_0 … u_{T−1}), nu = nx/2; the dynamics x_{t+1} = A_d x_t + B_d u_t and
-    x_0 = x̄₀ are equality rows, states and inputs are boxed, and about 30 % of the state weights are
-    zero, so P is singular in directions that only the dynamics fix.
-    """
-    nu = nx // 2
-    sprandn = lambda m, n: rng.normal(size=(m, n)) * (rng.uniform(size=(m, n)) < 0.5)  # noqa: E731
-    Ad, Bd = np.eye(nx) + 0.1 * sprandn(nx, nx), sprandn(nx, nu)
-    x_init = rng.uniform(-0.5, 0.5, nx)
-    Q = np.diag(rng.uniform(0, 10, nx) * (rng.uniform(size=nx) < 0.7))
-    nz, off = (T + 1) * nx + T * nu, (T + 1) * nx
-    P = np.zeros((nz, nz))
-    for t in range(T + 1):
-        P[t * nx:(t + 1) * nx, t * nx:(t + 1) * nx] = 2 * (Q if t < T else 10 * Q + np.eye(nx))
-    P[off:, off:] = 0.2 * np.eye(T * nu)
-    A, b = np.zeros(((T + 1) * nx, nz)), np.zeros((T + 1) * nx)
-    A[:nx, :nx], b[:nx] = np.eye(nx), x_init
-    for t in range(T):
-        r = slice((t + 1) * nx, (t + 2) * nx)
-        A[r, (t + 1) * nx:(t + 2) * nx] = -np.eye(nx)
-        A[r, t * nx:(t + 1) * nx] = Ad
-        A[r, off + t * nu:off + (t + 1) * nu] = Bd
-    ub = np.concatenate([np.tile(rng.uniform(1, 2, nx), T + 1), np.tile(rng.uniform(0.5, 1, nu), T)])
-    return QP(P=P, q=np.zeros(nz), A=A, b=b, lb=-ub, ub=ub)

@@ -1,4 +1,5 @@
-"""Random test problems with known structure (NumPy, float64): planted-KKT QPs and WBC-shaped levels.
+"""Random test problems with known structure (NumPy, float64): planted-KKT QPs, WBC-shaped levels and the
+problem classes of the OSQP benchmark suite.
 
 Used by the tests, the benchmark and the demo; not part of the public API.
 
@@ -14,6 +15,10 @@ torque bounds and some λ ≥ 0 are active at the optimum. `form="full"` is the 
 (τ, q̈, F_s, λ) problem with 48 + n_hpt equality rows, 30 two-sided torque bounds and 32 λ ≥ 0;
 `form="reduced"` eliminates τ and F_s: 68 variables (q̈, λ), 6 + n_hpt equality rows, the torque bounds
 as 30 general two-sided rows and λ ≥ 0 as bounds.
+
+`OSQP_CLASSES` holds generators of the seven problem classes of the OSQP benchmarks (Stellato et al. 2020,
+§7), dense and small: structure the WBC levels lack (P singular on most variables, equality rows tying
+free variables together, many more rows than variables).
 """
 
 from __future__ import annotations
@@ -204,3 +209,106 @@ def wbc_batch(seed: int, batch: int, form: str = "full", **kw) -> QP:
     """`batch` independent WBC levels stacked along axis 0."""
     rng = np.random.default_rng(seed)
     return stack([wbc_level(rng, form, **kw) for _ in range(batch)])
+
+
+# --- the OSQP benchmark suite's problem classes (Stellato et al. 2020, §7), dense ------------------------
+
+
+def _sprandn(rng, m, n, density):
+    return rng.normal(size=(m, n)) * (rng.uniform(size=(m, n)) < density)
+
+
+def random_qp(rng: np.random.Generator, n: int = 40) -> QP:
+    """P = MMᵀ + 1e-2 I, m = 10 n two-sided rows l ≤ Cx ≤ u (random QP class)."""
+    M, C = _sprandn(rng, n, n, 0.15), _sprandn(rng, 10 * n, n, 0.15)
+    return QP(P=M @ M.T + 1e-2 * np.eye(n), q=rng.normal(size=n), C=C,
+              l=-rng.uniform(size=10 * n), u=rng.uniform(size=10 * n))
+
+
+def eq_qp(rng: np.random.Generator, n: int = 40) -> QP:
+    """Equality-constrained QP, n/2 rows (Eq QP class)."""
+    M, A = _sprandn(rng, n, n, 0.15), _sprandn(rng, n // 2, n, 0.15)
+    return QP(P=M @ M.T + 1e-2 * np.eye(n), q=rng.normal(size=n), A=A, b=A @ rng.normal(size=n))
+
+
+def portfolio(rng: np.random.Generator, k: int = 5) -> QP:
+    """min xᵀDx + yᵀy − μᵀx  s.t. y = Fᵀx, 1ᵀx = 1, x ≥ 0 (n = 10 k assets, k factors)."""
+    n = 10 * k
+    F, D, mu = _sprandn(rng, n, k, 0.5), rng.uniform(size=n) * np.sqrt(k), rng.normal(size=n)
+    A = np.zeros((k + 1, n + k))
+    A[:k, :n], A[:k, n:], A[k, :n] = F.T, -np.eye(k), 1.0
+    return QP(P=np.diag(np.concatenate([2 * D, 2 * np.ones(k)])), q=np.concatenate([-mu, np.zeros(k)]),
+              A=A, b=np.concatenate([np.zeros(k), [1.0]]),
+              lb=np.concatenate([np.zeros(n), np.full(k, -np.inf)]), ub=np.full(n + k, np.inf))
+
+
+def mpc(rng: np.random.Generator, nx: int = 6, T: int = 8) -> QP:
+    """Linear MPC (Control class). Variables z = (x_0 … x_T, u_0 … u_{T−1}), nu = nx/2; the dynamics
+    x_{t+1} = A_d x_t + B_d u_t and x_0 = x̄₀ are equality rows, states and inputs are boxed, and about
+    30 % of the state weights are zero, so P is singular in directions that only the dynamics fix."""
+    nu = nx // 2
+    Ad, Bd = np.eye(nx) + 0.1 * _sprandn(rng, nx, nx, 0.5), _sprandn(rng, nx, nu, 0.5)
+    x_init = rng.uniform(-0.5, 0.5, nx)
+    Q = np.diag(rng.uniform(0, 10, nx) * (rng.uniform(size=nx) < 0.7))
+    nz, off = (T + 1) * nx + T * nu, (T + 1) * nx
+    P = np.zeros((nz, nz))
+    for t in range(T + 1):
+        P[t * nx:(t + 1) * nx, t * nx:(t + 1) * nx] = 2 * (Q if t < T else 10 * Q + np.eye(nx))
+    P[off:, off:] = 0.2 * np.eye(T * nu)
+    A, b = np.zeros(((T + 1) * nx, nz)), np.zeros((T + 1) * nx)
+    A[:nx, :nx], b[:nx] = np.eye(nx), x_init
+    for t in range(T):
+        r = slice((t + 1) * nx, (t + 2) * nx)
+        A[r, (t + 1) * nx:(t + 2) * nx] = -np.eye(nx)
+        A[r, t * nx:(t + 1) * nx] = Ad
+        A[r, off + t * nu:off + (t + 1) * nu] = Bd
+    ub = np.concatenate([np.tile(rng.uniform(1, 2, nx), T + 1), np.tile(rng.uniform(0.5, 1, nu), T)])
+    return QP(P=P, q=np.zeros(nz), A=A, b=b, lb=-ub, ub=ub)
+
+
+def huber(rng: np.random.Generator, n: int = 10) -> QP:
+    """min ½uᵀu + 2·1ᵀ(r + s)  s.t. A x − u − r + s = b, r, s ≥ 0 (m = 10 n points, 5 % outliers)."""
+    m = 10 * n
+    Ad = _sprandn(rng, m, n, 0.5)
+    b = Ad @ (rng.normal(size=n) / n) + np.where(rng.uniform(size=m) < 0.95, 0.1 * rng.normal(size=m),
+                                                 10 * rng.uniform(size=m))
+    N = n + 3 * m
+    P = np.zeros((N, N))
+    P[n:n + m, n:n + m] = np.eye(m)
+    return QP(P=P, q=np.concatenate([np.zeros(n + m), 2 * np.ones(2 * m)]),
+              A=np.hstack([Ad, -np.eye(m), -np.eye(m), np.eye(m)]), b=b,
+              lb=np.concatenate([np.full(n + m, -np.inf), np.zeros(2 * m)]), ub=np.full(N, np.inf))
+
+
+def svm(rng: np.random.Generator, n: int = 10) -> QP:
+    """min xᵀx + 1ᵀt  s.t. t ≥ diag(b) A x + 1, t ≥ 0 (m = 10 n points of two classes)."""
+    m, h = 10 * n, 5 * n
+    Ad = np.vstack([rng.normal(1 / n, 1 / n, (h, n)) * (rng.uniform(size=(h, n)) < 0.5),
+                    rng.normal(-1 / n, 1 / n, (m - h, n)) * (rng.uniform(size=(m - h, n)) < 0.5)])
+    bv = np.concatenate([np.ones(h), -np.ones(m - h)])
+    P = np.zeros((n + m, n + m))
+    P[:n, :n] = 2 * np.eye(n)
+    return QP(P=P, q=np.concatenate([np.zeros(n), np.ones(m)]), C=np.hstack([bv[:, None] * Ad, -np.eye(m)]),
+              l=np.full(m, -np.inf), u=-np.ones(m),
+              lb=np.concatenate([np.full(n, -np.inf), np.zeros(m)]), ub=np.full(n + m, np.inf))
+
+
+def lasso(rng: np.random.Generator, n: int = 10) -> QP:
+    """min yᵀy + λ1ᵀt  s.t. y = A x − b, −t ≤ x ≤ t (m = 10 n, λ = ‖Aᵀb‖∞ / 5)."""
+    m = 10 * n
+    Ad = _sprandn(rng, m, n, 0.5)
+    xt = np.where(rng.uniform(size=n) < 0.5, 0, rng.normal(size=n) / np.sqrt(n))
+    b = Ad @ xt + rng.normal(size=m)
+    lam = 0.2 * np.linalg.norm(Ad.T @ b, np.inf)
+    N = 2 * n + m
+    P = np.zeros((N, N))
+    P[n:n + m, n:n + m] = 2 * np.eye(m)
+    I, Z = np.eye(n), np.zeros((n, m))
+    return QP(P=P, q=np.concatenate([np.zeros(n + m), lam * np.ones(n)]),
+              A=np.hstack([Ad, -np.eye(m), np.zeros((m, n))]), b=b,
+              C=np.vstack([np.hstack([I, Z, -I]), np.hstack([I, Z, I])]),
+              l=np.concatenate([np.full(n, -np.inf), np.zeros(n)]), u=np.concatenate([np.zeros(n), np.full(n, np.inf)]))
+
+
+OSQP_CLASSES = dict(random_qp=random_qp, eq_qp=eq_qp, portfolio=portfolio, control=mpc, huber=huber, svm=svm,
+                    lasso=lasso)
