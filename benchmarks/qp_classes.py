@@ -18,14 +18,11 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from qp_robustness import CLARABEL  # Clarabel's status names → ours (this script's folder is on sys.path)
+
+from wbqp_jax.qp.problems import OSQP_CLASSES as CLASSES
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-
-from wbqp_jax.qp.problems import OSQP_CLASSES as CLASSES  # noqa: E402
-
-
-CLARABEL = {"Solved": "SOLVED", "AlmostSolved": "SOLVED", "PrimalInfeasible": "PRIMAL_INFEASIBLE",
-            "DualInfeasible": "DUAL_INFEASIBLE"}
 
 
 def main():

@@ -109,4 +109,3 @@ def kkt_residuals(qp: QP, sol):
     hi = np.inf if qp.ub is None else qp.ub
     prim = max(prim, np.maximum(np.maximum(lo - x, x - hi), 0).max(initial=0.0))
     return prim, np.abs(r).max(initial=0.0)
-

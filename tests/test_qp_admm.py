@@ -32,7 +32,7 @@ def test_planted_and_wbc_against_clarabel():
 
 
 def test_float32_with_equality_rows():
-    """float32, default ADMM, one vmapped batch of 6 planted problems (10 equality rows each) and 3
+    """float32, default ADMM, a vmapped batch of 6 planted problems (10 equality rows each) and one of 3
     linear-MPC problems: every one SOLVED, objective within 1e-3 of the float64 reference. With OSQP's
     ρ multiplier of 1e3 on equality rows, ρ_eq times float32's round-off of A x̃ entered y every
     iteration and the residuals stalled near 5e-4 (MAX_ITER); float32 uses 10 (`RHO_EQ_SCALE_F32`)."""

@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from _qp_fixtures import clarabel_solve, mpc, objective, planted, wbc_batch
+from _qp_fixtures import clarabel_solve, mpc, objective, planted, stack, wbc_batch
 from wbqp_jax import QP, Status
 from wbqp_jax.qp import ADMM, InteriorPoint, solve_qp
 
@@ -90,14 +90,14 @@ def test_float32_equality_against_box_is_primal_infeasible():
 
 
 def test_float32_mpc_equalities_fix_what_P_leaves_free():
-    """float32, 6 linear-MPC problems (OSQP benchmarks' Control class, `_qp_fixtures.mpc`) in one batch:
+    """float32, 6 linear-MPC problems (OSQP benchmarks' Control class, `problems.mpc`) in one batch:
     every one SOLVED, objective within 1e-4 of Clarabel's. Zero state weights leave P singular where
     only the dynamics rows fix the states; the Schur form's K_p = P + ρI + JᵀW⁻¹J held those directions
     by ρ = 1e-6 alone, and without the augmentation γAᵀA (`InteriorPoint.augment=0`) most of them
     stall at MAX_ITER with the equality residual near 1e-4."""
     rng = np.random.default_rng(1)
     qps = [mpc(rng) for _ in range(6)]
-    batch = _f32(jax.tree_util.tree_map(lambda *a: np.stack(a), *qps))
+    batch = _f32(stack(qps))
     sol = jax.jit(jax.vmap(solve_qp))(batch)
     assert np.all(np.asarray(sol.status) == Status.SOLVED), np.asarray(sol.status)
     for i, qp in enumerate(qps):

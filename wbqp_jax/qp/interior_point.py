@@ -246,12 +246,12 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     g_s = jnp.concatenate([sc.E_in, sc.E_in, 1.0 / sc.D, 1.0 / sc.D])
     me_it, mi_it = d.m_eq, d.m_in
     eye = jnp.eye(n, dtype=dtype)
-    ATA = None if prm.schur else mm(d.A.T, d.A)  # fixed across iterations; only 1/δ changes
     aug = bool(prm.schur and prm.augment and me_it)
+    # fixed across iterations: the normal form scales it by 1/δ, the augmented Schur form by γ
+    ATA = mm(d.A.T, d.A) if aug or not prm.schur else None
     if aug:
-        # Schur form, augmented: K_p + γAᵀA (γ in units of A's largest column), capped so that
-        # 1 − γδ ≥ ½ for every δ of the run (δ never exceeds its start or its floor)
-        ATA = mm(d.A.T, d.A)
+        # K_p + γAᵀA (γ in units of A's largest column), capped so that 1 − γδ ≥ ½ for every δ of
+        # the run (δ never exceeds its start or its floor)
         gamma = jnp.minimum(prm.augment / jnp.maximum(jnp.max(jnp.diag(ATA)), jnp.finfo(dtype).tiny),
                             0.5 / max(cfg.delta_init, prm.delta_min))
     # Stacked blocks, so that an iteration needs few (larger) matrix products: XLA:CPU pays a fixed
@@ -373,13 +373,10 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
             dx = kkt.chol_solve(L, f1 + mm(d.A.T, f2) / delta)
             return dx, (mm(d.A, dx) - f2) / delta
         # with γ: (K_p + γAᵀA) dx + (1 − γδ) Aᵀdy = f1 + γAᵀf2 is the first block plus γAᵀ × the second
-        if not aug:
-            u = kkt.chol_solve(L, f1)
-            dy = kkt.chol_solve(LS, mm(d.A, u) - f2)
-            return u - mm(X, dy), dy
-        u = kkt.chol_solve(L, f1 + gamma * mm(d.A.T, f2))
+        u = kkt.chol_solve(L, f1 + gamma * mm(d.A.T, f2) if aug else f1)
         dy = kkt.chol_solve(LS, mm(d.A, u) - f2)
-        return u - (1.0 - gamma * delta) * mm(X, dy), dy
+        Xdy = mm(X, dy)
+        return u - ((1.0 - gamma * delta) * Xdy if aug else Xdy), dy
 
     def direction(F, st, r_d, r_eq, r_c, w, r_sz):
         z_safe = jnp.where(mask > 0, st.z, 1.0)

@@ -203,8 +203,9 @@ def _check_values(given):
                 )
     if "P" in conc:
         P = conc["P"].astype(np.float64)
+        scale = max(1.0, float(np.max(np.abs(P)))) if P.size else 1.0
         asym = np.max(np.abs(P - P.T)) if P.size else 0.0
-        if asym > 1e-5 * max(1.0, np.max(np.abs(P)) if P.size else 0.0):
+        if asym > 1e-5 * scale:
             raise ValueError(
                 f"QP.P is not symmetric (max |P - Pᵀ| = {asym:.3g}); pass ½(P + Pᵀ) — the objective only sees the symmetric part."
             )
@@ -214,7 +215,7 @@ def _check_values(given):
             Ps = 0.5 * (P + P.T)
             dt = conc["P"].dtype
             eps = float(np.finfo(dt).eps) if np.issubdtype(dt, np.floating) else float(np.finfo(np.float64).eps)
-            slack = 100 * P.shape[0] * eps * max(1.0, float(np.max(np.abs(P))))
+            slack = 100 * P.shape[0] * eps * scale
             try:  # a Cholesky of P + slack·I is ~25x cheaper than the eigenvalues
                 np.linalg.cholesky(Ps + slack * np.eye(P.shape[0]))
             except np.linalg.LinAlgError:
