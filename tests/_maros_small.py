@@ -20,8 +20,17 @@ QPS row types map as E → a row of A; L, G (and ranges) → a row of C with an 
 `c0` is the objective constant of the QPS file (the negated RHS of the objective row): the published
 optima include it, `solve_qp` does not see it.
 
-Not included (their data are not known here exactly): DUALC1/2/5/8, LOTSCHD, QAFIRO, KSIP and the
-larger problems. S268 is HS268 under another name.
+`GENERATED` holds the collection's problems that are defined by a formula rather than by data, at the
+sizes the collection uses: CVXQP1_S, CVXQP2_S, CVXQP3_S (N = 100, from Gould's SIF source CVXQP1.SIF and
+its two variants, which differ only in the number of equality rows M = N/2, N/4, 3N/4) and KSIP (a
+semi-infinite program discretized on 1001 points, N = 20). Their optima agree with OPT to 8 digits (so
+the formulas are right, including the SIF rule that an index named twice in one group adds up); they
+are too large for the padded vmap batch of the small problems and are solved one at a time.
+
+Not included (their data are not known here exactly): DUALC1/2/5/8, LOTSCHD, QAFIRO and the larger
+problems. GOULDQP2/3 are formula problems too, but the SIF sources at hand were rescaled after the
+collection was made (GOULDQP3 from them is 2.0276 against OPT 2.0628), so they cannot be checked.
+S268 is HS268 under another name.
 """
 
 from __future__ import annotations
@@ -199,6 +208,37 @@ def zecevic2() -> Problem:
 
 PROBLEMS = {p.name: p for p in (hs21(), hs35(), hs35mod(), hs51(), hs52(), hs53(), hs76(), hs118(), hs268(),
                                 genhs28(), qptest(), tame(), zecevic2())}
+
+
+def _cvxqp(name: str, n: int, m: int, opt: float) -> Problem:
+    """CVXQP (Gould, CUTE): min Σᵢ (i/2)(x_i + x_j + x_k)² with j = (2i−1) mod n, k = (3i−1) mod n
+    (1-based i, 0-based j, k), s.t. x_i + 2x_j' + 3x_k' = 6 for i ≤ m with j' = (4i−1) mod n,
+    k' = (5i−1) mod n, and 0.1 ≤ x ≤ 10. Repeated indices add (x_i named twice counts twice)."""
+    P = np.zeros((n, n))
+    A = np.zeros((m, n))
+    for i in range(1, n + 1):
+        r = np.zeros(n)
+        np.add.at(r, [i - 1, (2 * i - 1) % n, (3 * i - 1) % n], 1.0)
+        P += i * np.outer(r, r)
+        if i <= m:
+            np.add.at(A[i - 1], [i - 1, (4 * i - 1) % n, (5 * i - 1) % n], [1.0, 2.0, 3.0])
+    return Problem(name, _qp(P=P, q=np.zeros(n), A=A, b=np.full(m, 6.0), lb=np.full(n, 0.1),
+                             ub=np.full(n, 10.0)), c0=0.0, opt=opt)
+
+
+def ksip() -> Problem:
+    """KSIP: min Σⱼ x_j²/(2j) + x_j/j (j = 1..20) s.t. Σⱼ t^(j−1) x_j ≥ sin t on t = 0, 1/1000, …, 1.
+    The rows are those of a Vandermonde matrix: badly conditioned (columns t^18, t^19 nearly parallel)."""
+    n = 20
+    t = np.arange(1001) / 1000.0
+    j = np.arange(1, n + 1, dtype=np.float64)
+    return Problem("KSIP", _qp(P=np.diag(1.0 / j), q=1.0 / j, C=t[:, None] ** np.arange(n)[None, :],
+                               l=np.sin(t), u=np.full(t.size, INF)), c0=0.0, opt=5.7579794e-01)
+
+
+GENERATED = {p.name: p for p in (_cvxqp("CVXQP1_S", 100, 50, 1.1590718e+04),
+                                 _cvxqp("CVXQP2_S", 100, 25, 8.1209405e+03),
+                                 _cvxqp("CVXQP3_S", 100, 75, 1.1943432e+04), ksip())}
 
 
 # The collection's size table (00README.QP): rows M of the constraint matrix, variables N, nonzeros NZ

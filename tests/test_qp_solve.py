@@ -275,6 +275,22 @@ def test_bad_lanes_do_not_poison_batch():
 
 
 @pytest.mark.parametrize("solver", ["ipm", "admm"])
+def test_traced_indefinite_P_is_numerical_error_with_finite_output(solver):
+    """An indefinite P that is traced (so the API-edge check cannot see it) fails the first factor: the
+    lane ends NUMERICAL_ERROR and every output field is finite (the interior point used to return x = NaN)."""
+    from wbqp_jax.qp import ADMM
+
+    cfg = InteriorPoint() if solver == "ipm" else ADMM()
+    P = jnp.diag(jnp.array([1.0, -1.0, 2.0]))
+    qps = [QP(P=P, q=jnp.ones(3)), QP(P=P, q=jnp.ones(3), A=jnp.ones((1, 3)), b=jnp.zeros(1))]
+    for qp in qps:
+        sol = jax.jit(lambda p: solve_qp(p, cfg))(qp)
+        assert int(sol.status) == Status.NUMERICAL_ERROR
+        for leaf in jax.tree_util.tree_leaves(sol):
+            assert np.all(np.isfinite(np.asarray(leaf))), sol
+
+
+@pytest.mark.parametrize("solver", ["ipm", "admm"])
 def test_traced_impossible_bounds_are_primal_infeasible(solver):
     """Concrete crossed bounds raise at the API edge; traced ones (inside jit/vmap) get a status, lane by lane."""
     from wbqp_jax.qp import ADMM

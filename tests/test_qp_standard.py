@@ -16,6 +16,9 @@ Each problem (tests/_maros_small.py) is solved with the default `InteriorPoint()
 Infeasible and unbounded variants of the same problems assert `PRIMAL_INFEASIBLE` / `DUAL_INFEASIBLE`
 with finite iterates, singly and as lanes of the same batch as the solvable ones.
 
+The collection's formula-defined problems at its sizes (CVXQP1_S, CVXQP2_S, CVXQP3_S, KSIP;
+`mm.GENERATED`) get the same checks one at a time, and a float32 solve each.
+
 Known failures are marked `xfail(strict=True)` with their cause (see ADMM_FAILS), so they stay
 visible and the mark has to go when the solver is fixed.
 """
@@ -53,13 +56,18 @@ X_ATOL = {"HS268": 1e-4}
 
 # Problems a solver is known to fail, with the cause; empty since ADMM keeps rho unless it changes by
 # more than RHO_ADAPT_TOL (HS118 cycled without it) and flags crossed traced bounds up front.
-ADMM_FAILS: dict[str, str] = {}
+ADMM_FAILS: dict[str, str] = {
+    "KSIP": "1001 Vandermonde-like rows (t^18, t^19 nearly parallel): first-order steps stall with the "
+            "primal residual near 1e-6 (MAX_ITER at 4000 and at 20000 iterations); the interior point takes 18",
+}
 
 NAMES = list(mm.PROBLEMS)
+GEN_NAMES = list(mm.GENERATED)
+ALL = {**mm.PROBLEMS, **mm.GENERATED}
 
 
-def _cases(solver):
-    for name in NAMES:
+def _cases(solver, names=NAMES):
+    for name in names:
         reason = ADMM_FAILS.get(name) if solver == "admm" else None
         marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
         yield pytest.param(name, marks=marks, id=name)
@@ -67,9 +75,9 @@ def _cases(solver):
 
 @functools.cache
 def _clarabel(name):
-    x, obj, status = clarabel_solve(mm.PROBLEMS[name].qp)
+    x, obj, status = clarabel_solve(ALL[name].qp)
     assert status == "Solved", f"Clarabel: {name} {status}"
-    return x, obj + mm.PROBLEMS[name].c0
+    return x, obj + ALL[name].c0
 
 
 def _close(f, ref):
@@ -105,7 +113,7 @@ def _infeasibility(qp: QP, x) -> float:
 
 
 def _check_solution(name, qp, sol):
-    p = mm.PROBLEMS[name]
+    p = ALL[name]
     assert int(sol.status) == Status.SOLVED, f"{name}: {Status(int(sol.status)).name}"
     assert np.asarray(sol.x).dtype == np.float64
     f = objective(qp, sol.x) + p.c0
@@ -153,6 +161,49 @@ def test_interior_point(name):
 def test_admm(name):
     qp = mm.PROBLEMS[name].qp
     _check_solution(name, qp, SOLVE["admm"](qp))
+
+
+# ----------------------------------------------------------------------------------------------
+# The formula-defined problems, at the collection's sizes.
+
+# (M, N) of the size table; their NZ counts are not asserted (KSIP's is not known here)
+GEN_SIZES = {"CVXQP1_S": (50, 100), "CVXQP2_S": (25, 100), "CVXQP3_S": (75, 100), "KSIP": (1001, 20)}
+# float32: the objective error is about ‖z‖₁ · (primal residual) + gap. KSIP's duals sum to 1.2 over
+# 46 nearly active rows, so the float32 primal tolerance (1e-4) alone allows ~1e-4 of its 0.58.
+F32_OBJ_RTOL = 1e-3
+
+
+@pytest.mark.parametrize("name", GEN_NAMES)
+def test_generated_transcription(name):
+    p = mm.GENERATED[name]
+    assert mm.sizes(p.qp)[:2] == GEN_SIZES[name]
+    _, f_ref = _clarabel(name)
+    assert _close(f_ref, p.opt), f"{name}: Clarabel {f_ref!r}, published {p.opt!r}"
+
+
+@pytest.mark.parametrize("name", list(_cases("ipm", GEN_NAMES)))
+def test_generated_interior_point(name):
+    qp = mm.GENERATED[name].qp
+    _check_solution(name, qp, SOLVE["ipm"](qp))
+
+
+@pytest.mark.parametrize("name", list(_cases("admm", GEN_NAMES)))
+def test_generated_admm(name):
+    qp = mm.GENERATED[name].qp
+    _check_solution(name, qp, SOLVE["admm"](qp))
+
+
+@pytest.mark.parametrize("solver", list(SOLVERS))
+@pytest.mark.parametrize("name", GEN_NAMES)
+def test_generated_float32(name, solver):
+    """Float32 input with the float32 defaults: SOLVED, float32 output, objective near the published one."""
+    p = mm.GENERATED[name]
+    qp32 = jax.tree_util.tree_map(lambda v: np.asarray(v, np.float32), p.qp)
+    sol = SOLVE[solver](qp32)
+    assert int(sol.status) == Status.SOLVED, f"{name}: {Status(int(sol.status)).name}"
+    assert np.asarray(sol.x).dtype == np.float32
+    f = objective(p.qp, sol.x) + p.c0
+    assert abs(f - p.opt) <= F32_OBJ_RTOL * max(1.0, abs(p.opt)), f"{name}: f = {f!r}, published {p.opt!r}"
 
 
 # ----------------------------------------------------------------------------------------------

@@ -418,6 +418,10 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         # nearest to every finite bound (midpoint of a two-sided box), as in PIQP's initialization.
         F0 = factor(rho0, delta0, mask)
         x0, y0 = kkt_solve(F0, delta0, -d.q + kkt.JT_apply(d, mask * h), d.b)
+        # A failed first factor (e.g. a traced indefinite P) leaves NaN here; start from 0 so the lane
+        # that ends NUMERICAL_ERROR still returns a finite x, as ADMM does.
+        ok0 = jnp.all(jnp.isfinite(x0)) & jnp.all(jnp.isfinite(y0))
+        x0, y0 = jnp.where(ok0, x0, 0.0), jnp.where(ok0, y0, 0.0)
         s0 = jnp.where(mask > 0, jnp.maximum(c_of(x0), 1.0), 1.0)
         # z0 = sqrt(mean(s0) / s0): halfway (geometrically) between z = 1 and a perfectly centred
         # s0∘z0 = mean(s0). The WBC levels mix slacks of ~300 (torque bounds) with ~1 (λ ≥ 0);
