@@ -63,9 +63,25 @@ def test_fixed_iterations_mode():
     assert int(sol.iterations) == 400
     assert int(sol.status) in (Status.SOLVED, Status.MAX_ITER)
     assert np.abs(np.asarray(sol.x) - star["x"]).max() < 1e-4
-    short = jax.jit(lambda qp: solve_qp(qp, ADMM(max_iter=50, check_every=25, fixed_iterations=True)))(qp)
+    short = jax.jit(lambda qp: solve_qp(qp, ADMM(max_iter=50, check_every=25, fixed_iterations=True,
+                                                 polish=False)))(qp)
     assert int(short.iterations) == 50
     assert int(short.status) == Status.MAX_ITER
+
+
+def test_polish_ends_the_linear_tail():
+    """50 iterations leave ADMM at MAX_ITER; the polish (active rows guessed from that iterate, one exact
+    equality-constrained solve) turns the same iterate into the planted optimum, SOLVED, at float64's
+    tolerance. Without it the same lane stays MAX_ITER, with the same iteration count."""
+    qp, star = planted(np.random.default_rng(22), 20, 5, 8)
+    run = {p: jax.jit(lambda qp, p=p: solve_qp(qp, ADMM(max_iter=50, polish=p)))(qp) for p in (False, True)}
+    assert int(run[False].status) == Status.MAX_ITER
+    assert int(run[True].status) == Status.SOLVED
+    assert int(run[True].iterations) == int(run[False].iterations) == 50
+    np.testing.assert_allclose(run[True].x, star["x"], atol=1e-7)
+    assert max(float(run[True].primal_residual), float(run[True].dual_residual), float(run[True].gap)) <= 1e-8
+    # the duals keep the contract's sign convention
+    np.testing.assert_allclose(run[True].z_box, star["z_box"], atol=1e-6)
 
 
 def test_warm_start_cuts_iterations():

@@ -58,7 +58,9 @@ X_ATOL = {"HS268": 1e-4}
 # more than RHO_ADAPT_TOL (HS118 cycled without it) and flags crossed traced bounds up front.
 ADMM_FAILS: dict[str, str] = {
     "KSIP": "1001 Vandermonde-like rows (t^18, t^19 nearly parallel): first-order steps stall with the "
-            "primal residual near 1e-6 (MAX_ITER at 4000 and at 20000 iterations); the interior point takes 18",
+            "primal residual near 1e-6 (MAX_ITER at 4000 and at 20000 iterations), and the polish fails: its "
+            "active-row guess (12 neighbouring grid points) is nearly dependent, so the exact solve gives duals "
+            "of both signs; the interior point takes 18",
 }
 
 NAMES = list(mm.PROBLEMS)

@@ -21,6 +21,13 @@ changes ρ by more than `RHO_ADAPT_TOL` (OSQP's `adaptive_rho_tolerance`), and t
 Bounds that can never be met (l > u, lb > ub, a lower bound of +inf; only possible for traced inputs) are
 PRIMAL_INFEASIBLE up front.
 Converged lanes are frozen by the per-lane `while_loop` predicate under `vmap`.
+
+A lane that ends at `max_iter` is polished (`ADMM.polish`, OSQP §4.2): rows with z − l̃ < −y or
+ũ − z < y are taken as active, the QP with those rows as equalities is solved exactly (one regularized
+LU of the (n + m) KKT matrix, refined), and the result replaces the iterate as `SOLVED` only if it meets
+the tolerance with every dual on its side. ADMM's tail converges linearly, so on LPs and on costs
+dominated by q this turns most capped lanes into exact solutions (benchmarks/RESULTS.md). It fails,
+harmlessly, where the guess holds nearly dependent rows (KSIP of the Maros–Meszaros set).
 """
 
 from __future__ import annotations
@@ -102,6 +109,25 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
         y_new = y + Rv * (zr - z_new)
         return x_new, z_new, y_new
 
+    def polish(x, z, y):
+        """OSQP's polish (§4.2): guess the active rows from (z, y), solve the equality-constrained QP
+        they define exactly (regularized LU + refinement), and keep it only if it meets the tolerance
+        with every dual on its side. ADMM's tail converges linearly; this ends it in one solve."""
+        lower = (z - lo < -y) | is_eq
+        upper = (hi - z < y) & ~is_eq
+        act = (lower | upper).astype(dtype)
+        target = jnp.where(upper, hi, lo)
+        Atil = jnp.concatenate([ds.A, ds.C, eye])
+        M = jnp.block([[ds.P, Atil.T], [act[:, None] * Atil, -jnp.diag(1.0 - act)]])
+        r = jnp.concatenate([-ds.q, jnp.where(act > 0, target, 0.0)])
+        sol = kkt.solve_equilibrated(M, r, n, refine=3, eps=1e-11 if is64 else 1e-5)
+        xp, yp = sol[:n], sol[n:] * act
+        # a dual on the wrong side means the guess was wrong: clip it, and let the residuals decide
+        yp = jnp.where(is_eq, yp, jnp.where(upper, jnp.maximum(yp, 0.0), jnp.minimum(yp, 0.0)))
+        ok = kkt.converged(kkt.residuals(d, *unscale(xp, yp)), tol, rtol)
+        ok &= jnp.all(jnp.isfinite(xp)) & jnp.all(jnp.isfinite(yp))
+        return xp, yp, ok
+
     # --- start ---------------------------------------------------------------------------------
     if warm is None:
         x0 = jnp.zeros(n, dtype)
@@ -170,7 +196,14 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
     else:
         st = jax.lax.while_loop(lambda st: ~st.done & (st.k < cfg.max_iter), block, state)
 
-    x, y, z, z_box = unscale(st.x, st.y)
+    x, y = st.x, st.y
+    if cfg.polish:
+        # Only a lane that ran out of iterations is polished; under vmap both branches run.
+        xp, yp, ok = jax.lax.cond(st.status == Status.MAX_ITER, polish, lambda *_: (x, y, jnp.asarray(False)),
+                                  x, st.z, y)
+        x, y = jnp.where(ok, xp, x), jnp.where(ok, yp, y)
+        st = st.replace(status=jnp.where(ok, Status.SOLVED, st.status).astype(jnp.int32))
+    x, y, z, z_box = unscale(x, y)
     x = jnp.where(ok_inputs, x, 0.0)
     zg = bnd.mask * kkt.group_duals(d, z, z_box)
     s = jnp.where(bnd.mask > 0, jnp.maximum(bnd.mask * (kkt.J_apply(x, mm(d.C, x)) - bnd.h), 0.0), 1.0)

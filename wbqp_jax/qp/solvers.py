@@ -166,6 +166,9 @@ class ADMM:
       fixed_iterations: run exactly `max_iter` iterations (no early exit, constant cost: for RL loops);
         status is still computed at the end.
       infeasibility_tol: tolerance of OSQP's infeasibility certificates.
+      polish: when a lane ends at `max_iter`, guess its active rows from the last iterate and solve the
+        equality-constrained QP they define (OSQP's polish); the result replaces the iterate, as
+        `SOLVED`, only if it meets the tolerance. One (n + m) LU per lane at the end.
     """
 
     tol: float | None = None
@@ -178,6 +181,7 @@ class ADMM:
     check_every: int = 25
     fixed_iterations: bool = False
     infeasibility_tol: float = 1e-5
+    polish: bool = True
 
     def __post_init__(self):
         _check_positive(self, "max_iter", "rho", "sigma", "check_every", "infeasibility_tol")
