@@ -23,8 +23,8 @@ PRIMAL_INFEASIBLE up front.
 Converged lanes are frozen by the per-lane `while_loop` predicate under `vmap`.
 
 A lane that ends at `max_iter` is polished (`ADMM.polish`, OSQP §4.2): rows with z − l̃ < −y or
-ũ − z < y are taken as active, the QP with those rows as equalities is solved exactly (one regularized
-LU of the (n + m) KKT matrix, refined), and the result replaces the iterate as `SOLVED` only if it meets
+ũ − z < y are taken as active, the QP with those rows as equalities is solved (one n × n Cholesky of its
+δ-regularized normal form, refined against the exact KKT system), and the result replaces the iterate as `SOLVED` only if it meets
 the tolerance with every dual on its side. ADMM's tail converges linearly, so on LPs and on costs
 dominated by q this turns most capped lanes into exact solutions (benchmarks/RESULTS.md). It fails,
 harmlessly, where the guess holds nearly dependent rows (KSIP of the Maros–Meszaros set).
@@ -48,7 +48,8 @@ RHO_EQ_SCALE_F32 = 10.0
 float32's round-off of A x̃ is noise in y that the residuals cannot fall below: with OSQP's 1e3 every
 problem of `benchmarks/qp_robustness.py` but a few ended at MAX_ITER with residuals stuck near 5e-4
 (also 2 of 7 OSQP-benchmark classes); with 10 they solve (benchmarks/RESULTS.md)."""
-RHO_ADAPT_TOL = 5.0  # OSQP default: rho changes only by more than this factor
+RHO_ADAPT_TOL = 5.0
+POLISH_DELTA, POLISH_DELTA_F32, POLISH_REFINE = 1e-7, 1e-3, 5  # polish: regularization of the active rows, refinements  # OSQP default: rho changes only by more than this factor
 
 
 @pytree_dataclass
@@ -111,17 +112,24 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
 
     def polish(x, z, y):
         """OSQP's polish (§4.2): guess the active rows from (z, y), solve the equality-constrained QP
-        they define exactly (regularized LU + refinement), and keep it only if it meets the tolerance
-        with every dual on its side. ADMM's tail converges linearly; this ends it in one solve."""
+        they define, and keep it only if it meets the tolerance with every dual on its side. ADMM's
+        tail converges linearly; this ends it in one factorization. The KKT system [P, Ãᵀ; Ã, 0] of the
+        active rows is solved through its δ-regularized normal form (P + σI + ÃᵀÃ/δ, one n × n Cholesky
+        like an ADMM refactor; under vmap it is paid by every lane) and refined against the exact one."""
         lower = (z - lo < -y) | is_eq
         upper = (hi - z < y) & ~is_eq
         act = (lower | upper).astype(dtype)
-        target = jnp.where(upper, hi, lo)
-        Atil = jnp.concatenate([ds.A, ds.C, eye])
-        M = jnp.block([[ds.P, Atil.T], [act[:, None] * Atil, -jnp.diag(1.0 - act)]])
-        r = jnp.concatenate([-ds.q, jnp.where(act > 0, target, 0.0)])
-        sol = kkt.solve_equilibrated(M, r, n, refine=3, eps=1e-11 if is64 else 1e-5)
-        xp, yp = sol[:n], sol[n:] * act
+        t = act * jnp.where(upper, hi, lo)
+        delta = jnp.asarray(POLISH_DELTA if is64 else POLISH_DELTA_F32, dtype)
+        w = act / delta
+        K = ds.P + sigma * eye + mm(ds.A.T * w[None, :me], ds.A) + mm(ds.C.T * w[None, me:me + mi], ds.C)
+        L = kkt.chol_factor(K + jnp.diag(w[me + mi:]))
+        xp, yp = jnp.zeros_like(x), jnp.zeros_like(y)
+        for _ in range(POLISH_REFINE):
+            r1 = -ds.q - mm(ds.P, xp) - AtT(act * yp)
+            r2 = act * (t - At(xp))
+            dx = kkt.chol_solve(L, r1 + AtT(r2 / delta))
+            xp, yp = xp + dx, yp + act * (At(dx) - r2) / delta
         # a dual on the wrong side means the guess was wrong: clip it, and let the residuals decide
         yp = jnp.where(is_eq, yp, jnp.where(upper, jnp.maximum(yp, 0.0), jnp.minimum(yp, 0.0)))
         ok = kkt.converged(kkt.residuals(d, *unscale(xp, yp)), tol, rtol)

@@ -168,7 +168,8 @@ class ADMM:
       infeasibility_tol: tolerance of OSQP's infeasibility certificates.
       polish: when a lane ends at `max_iter`, guess its active rows from the last iterate and solve the
         equality-constrained QP they define (OSQP's polish); the result replaces the iterate, as
-        `SOLVED`, only if it meets the tolerance. One (n + m) LU per lane at the end.
+        `SOLVED`, only if it meets the tolerance. One n × n Cholesky per lane at the end (under `vmap`
+        every lane pays it: ~5 % on WBC levels).
     """
 
     tol: float | None = None
