@@ -258,3 +258,21 @@ def test_loader_rejects_bad_models_and_lattices():
         load_robot(HUMANOID30_XML, supports=("left_foot", "right_foot"), lattice=BoxCorners(), n_faces=2)
     with pytest.raises(ValueError, match="no MJCF file"):
         load_robot("/nonexistent/robot.xml", supports=("a",), lattice=BoxCorners())
+
+
+def test_keyframeless_robot_starts_on_the_floor():
+    """Without a keyframe, `keyframe_qpos()` is `qpos0` moved vertically until the lowest lattice point
+    rests on the highest world plane (here at z = 0.3, with the feet built 0.725 m above it), joint angles
+    kept; a model with keyframes still gets its first one."""
+    xml = fx._quadruped_xml()
+    xml = xml[:xml.index("  <keyframe>")] + "</mujoco>"
+    xml = xml.replace('<body name="trunk" pos="0 0 0.425">', '<body name="trunk" pos="0 0 1.425">')
+    xml = xml.replace('<geom name="floor" type="plane"', '<geom name="floor" type="plane" pos="0 0 0.3"')
+    r = load_robot(xml, supports=("fl_foot", "fr_foot", "hl_foot", "hr_foot"), lattice=np.zeros((1, 3)))
+    q, q0 = r.keyframe_qpos(), r.mj_model.qpos0
+    np.testing.assert_allclose(q[2], q0[2] - 0.725, atol=1e-12)  # foot centres at 1.425 − 0.4 → 0.3
+    np.testing.assert_array_equal(np.delete(q, 2), np.delete(q0, 2))
+    md = fx.mj_data(r, q, np.zeros(r.nv))
+    assert min(md.xpos[b][2] for b in r.support_body_ids) == pytest.approx(0.3, abs=1e-12)
+    h = fx.humanoid()
+    np.testing.assert_array_equal(h.keyframe_qpos(), h.mj_model.key_qpos[0])

@@ -154,11 +154,31 @@ class Robot:
         )
 
     def keyframe_qpos(self, name: str | None = None) -> np.ndarray:
-        """qpos of keyframe `name` (the first keyframe if None; `qpos0` if the model has none)."""
+        """qpos of keyframe `name`; with None the first keyframe, or `standing_qpos()` if the model has
+        none. The controller, the simulator's initial state and the envs start from `keyframe_qpos()`."""
         mm = self.mj_model
         if name is None:
-            return np.array(mm.key_qpos[0] if mm.nkey > 0 else mm.qpos0, dtype=np.float64)
+            return np.array(mm.key_qpos[0], dtype=np.float64) if mm.nkey > 0 else self.standing_qpos()
         return np.array(mm.key_qpos[_name2id(mm, mujoco.mjtObj.mjOBJ_KEY, name, "keyframe")], dtype=np.float64)
+
+    def standing_qpos(self, qpos=None) -> np.ndarray:
+        """`qpos` (default `qpos0`) with the base moved vertically so the lowest support lattice point
+        rests on the floor: the highest plane geom of the world body (z = 0 without one).
+
+        Models without a keyframe often put the robot in the air at `qpos0` (dm_control's humanoid: soles
+        21 cm up), and a controller that assumes its supports in contact then fails every QP. The joint
+        angles are kept: the soles are level only if they are level at `qpos`."""
+        mm = self.mj_model
+        q = np.array(mm.qpos0 if qpos is None else qpos, dtype=np.float64)
+        md = mujoco.MjData(mm)
+        md.qpos[:] = q
+        mujoco.mj_kinematics(mm, md)
+        lowest = min(float((md.xpos[b] + p @ md.xmat[b].reshape(3, 3).T)[:, 2].min())
+                     for b, p in zip(self.support_body_ids, self.lattice))
+        planes = (mm.geom_type == mujoco.mjtGeom.mjGEOM_PLANE) & (mm.geom_bodyid == 0)
+        floor = float(mm.geom_pos[planes, 2].max()) if planes.any() else 0.0
+        q[2] += floor - lowest
+        return q
 
     # ---- torques ------------------------------------------------------------------------------
     def tau_to_ctrl(self, tau):
