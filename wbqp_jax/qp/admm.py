@@ -23,9 +23,9 @@ PRIMAL_INFEASIBLE up front.
 Converged lanes are frozen by the per-lane `while_loop` predicate under `vmap`.
 
 A lane that ends at `max_iter` is polished (`ADMM.polish`, OSQP §4.2): rows with z − l̃ < −y or
-ũ − z < y are taken as active, the QP with those rows as equalities is solved (one n × n Cholesky of its
-δ-regularized normal form, refined against the exact KKT system), and the result replaces the iterate as `SOLVED` only if it meets
-the tolerance with every dual on its side. ADMM's tail converges linearly, so on LPs and on costs
+ũ − z < y are taken as active, the QP with those rows as equalities is solved (one n × n Cholesky of
+its δ-regularized normal form, refined against the exact KKT system), and the result replaces the
+iterate as `SOLVED` only if it meets the tolerance with every dual on its side. ADMM's tail converges linearly, so on LPs and on costs
 dominated by q this turns most capped lanes into exact solutions (benchmarks/RESULTS.md). It fails,
 harmlessly, where the guess holds nearly dependent rows (KSIP of the Maros–Meszaros set).
 """
@@ -48,8 +48,9 @@ RHO_EQ_SCALE_F32 = 10.0
 float32's round-off of A x̃ is noise in y that the residuals cannot fall below: with OSQP's 1e3 every
 problem of `benchmarks/qp_robustness.py` but a few ended at MAX_ITER with residuals stuck near 5e-4
 (also 2 of 7 OSQP-benchmark classes); with 10 they solve (benchmarks/RESULTS.md)."""
-RHO_ADAPT_TOL = 5.0
-POLISH_DELTA, POLISH_DELTA_F32, POLISH_REFINE = 1e-7, 1e-3, 5  # polish: regularization of the active rows, refinements  # OSQP default: rho changes only by more than this factor
+RHO_ADAPT_TOL = 5.0  # OSQP default: rho changes only by more than this factor
+# polish: δ of the active rows' regularized normal form (float64, float32) and refinement steps
+POLISH_DELTA, POLISH_DELTA_F32, POLISH_REFINE = 1e-7, 1e-3, 5
 
 
 @pytree_dataclass
