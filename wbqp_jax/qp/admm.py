@@ -25,9 +25,10 @@ Converged lanes are frozen by the per-lane `while_loop` predicate under `vmap`.
 A lane that ends at `max_iter` is polished (`ADMM.polish`, OSQP §4.2): rows with z − l̃ < −y or
 ũ − z < y are taken as active, the QP with those rows as equalities is solved (one n × n Cholesky of
 its δ-regularized normal form, refined against the exact KKT system), and the result replaces the
-iterate as `SOLVED` only if it meets the tolerance with every dual on its side. ADMM's tail converges linearly, so on LPs and on costs
-dominated by q this turns most capped lanes into exact solutions (benchmarks/RESULTS.md). It fails,
-harmlessly, where the guess holds nearly dependent rows (KSIP of the Maros–Meszaros set).
+iterate as `SOLVED` only if it meets the tolerance with every dual on its side. ADMM's tail converges
+linearly, so on LPs and on costs dominated by q this turns most capped lanes into exact solutions
+(benchmarks/RESULTS.md). It fails, harmlessly, where the guess holds nearly dependent rows (KSIP of the
+Maros–Meszaros set).
 """
 
 from __future__ import annotations
