@@ -94,8 +94,8 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
     def AtT(v):
         return mm(ds.A.T, v[:me]) + mm(ds.C.T, v[me:me + mi]) + v[me + mi:]
 
-    def factor(rho):
-        Rv = rho * rho_scale
+    def factor(Rv):
+        # P + σI + Ãᵀ diag(Rv) Ã, the box rows (Ã's identity block) on the diagonal
         K = ds.P + sigma * eye + mm(ds.A.T * Rv[None, :me], ds.A) + mm(ds.C.T * Rv[None, me:me + mi], ds.C)
         return kkt.chol_factor(K + jnp.diag(Rv[me + mi:]))
 
@@ -123,9 +123,7 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
         act = (lower | upper).astype(dtype)
         t = act * jnp.where(upper, hi, lo)
         delta = jnp.asarray(POLISH_DELTA if is64 else POLISH_DELTA_F32, dtype)
-        w = act / delta
-        K = ds.P + sigma * eye + mm(ds.A.T * w[None, :me], ds.A) + mm(ds.C.T * w[None, me:me + mi], ds.C)
-        L = kkt.chol_factor(K + jnp.diag(w[me + mi:]))
+        L = factor(act / delta)
         xp, yp = jnp.zeros_like(x), jnp.zeros_like(y)
         for _ in range(POLISH_REFINE):
             r1 = -ds.q - mm(ds.P, xp) - AtT(act * yp)
@@ -160,7 +158,7 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
     n_blocks = max(1, -(-cfg.max_iter // cfg.check_every))
 
     def block(st):
-        L = factor(st.rho)
+        L = factor(st.rho * rho_scale)
         x, z, y = jax.lax.fori_loop(
             0, cfg.check_every, lambda _, c: iterate(L, st.rho, *c), (st.x, st.z, st.y))
         finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(z))
