@@ -23,18 +23,6 @@ from wbqp_jax.hierarchy import Formulation, Pinning
 ROBOTS = ("gym_humanoid", "quadruped")
 
 
-def _standing_qpos(robot) -> np.ndarray:
-    """The reference pose (keyframe or qpos0) lowered until the lowest contact point touches z = 0."""
-    mm = robot.mj_model
-    q = robot.keyframe_qpos().copy() if mm.nkey else mm.qpos0.copy()
-    md = mujoco.MjData(mm)
-    md.qpos[:] = q
-    mujoco.mj_kinematics(mm, md)
-    z = [(md.xpos[s.body_id] + s.points @ md.xmat[s.body_id].reshape(3, 3).T)[:, 2].min() for s in robot.supports]
-    q[2] -= min(z)
-    return q
-
-
 @functools.lru_cache(maxsize=None)
 def _setup(name):
     robot = fx.ROBOTS[name]()
@@ -54,7 +42,7 @@ def _setup(name):
         return terms, tasks
 
     rng = np.random.default_rng(3)
-    qpos = _standing_qpos(robot)
+    qpos = robot.standing_qpos(robot.keyframe_qpos())  # lowest contact point on the floor
     qvel = 0.05 * rng.standard_normal(robot.nv)
     return robot, stack, jax.jit(inputs), jnp.asarray(qpos), jnp.asarray(qvel)
 

@@ -17,7 +17,8 @@ Infeasible and unbounded variants of the same problems assert `PRIMAL_INFEASIBLE
 with finite iterates, singly and as lanes of the same batch as the solvable ones.
 
 The collection's formula-defined problems at its sizes (CVXQP1_S, CVXQP2_S, CVXQP3_S, KSIP;
-`mm.GENERATED`) get the same checks one at a time, and a float32 solve each.
+`mm.GENERATED`) get the same checks one at a time (in `test_interior_point` / `test_admm`), and a float32
+solve each.
 
 Known failures are marked `xfail(strict=True)` with their cause (see ADMM_FAILS), so they stay
 visible and the mark has to go when the solver is fixed.
@@ -68,8 +69,8 @@ GEN_NAMES = list(mm.GENERATED)
 ALL = {**mm.PROBLEMS, **mm.GENERATED}
 
 
-def _cases(solver, names=NAMES):
-    for name in names:
+def _cases(solver):
+    for name in ALL:
         reason = ADMM_FAILS.get(name) if solver == "admm" else None
         marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
         yield pytest.param(name, marks=marks, id=name)
@@ -153,15 +154,16 @@ def test_transcription(name):
 # One problem at a time.
 
 
+# the small problems and the formula-defined ones (section below) alike
 @pytest.mark.parametrize("name", list(_cases("ipm")))
 def test_interior_point(name):
-    qp = mm.PROBLEMS[name].qp
+    qp = ALL[name].qp
     _check_solution(name, qp, SOLVE["ipm"](qp))
 
 
 @pytest.mark.parametrize("name", list(_cases("admm")))
 def test_admm(name):
-    qp = mm.PROBLEMS[name].qp
+    qp = ALL[name].qp
     _check_solution(name, qp, SOLVE["admm"](qp))
 
 
@@ -181,18 +183,6 @@ def test_generated_transcription(name):
     assert mm.sizes(p.qp)[:2] == GEN_SIZES[name]
     _, f_ref = _clarabel(name)
     assert _close(f_ref, p.opt), f"{name}: Clarabel {f_ref!r}, published {p.opt!r}"
-
-
-@pytest.mark.parametrize("name", list(_cases("ipm", GEN_NAMES)))
-def test_generated_interior_point(name):
-    qp = mm.GENERATED[name].qp
-    _check_solution(name, qp, SOLVE["ipm"](qp))
-
-
-@pytest.mark.parametrize("name", list(_cases("admm", GEN_NAMES)))
-def test_generated_admm(name):
-    qp = mm.GENERATED[name].qp
-    _check_solution(name, qp, SOLVE["admm"](qp))
 
 
 @pytest.mark.parametrize("solver", list(SOLVERS))

@@ -80,8 +80,7 @@ def standing_geometry(robot: Robot, qpos: np.ndarray | None = None) -> StandingG
     mujoco.mj_comPos(mm, d)
     com = np.array(d.subtree_com[robot.root_body_id])
     feet = np.array([d.xpos[b] for b in robot.support_body_ids])
-    sole = [d.xpos[b][:, None] + d.xmat[b].reshape(3, 3) @ p.T for b, p in zip(robot.support_body_ids, robot.lattice)]
-    ground = float(min(np.min(s[2]) for s in sole))
+    ground = float(min(p[:, 2].min() for p in robot.lattice_world(d)))
     return StandingGeometry(com=com, feet=feet, qpos=np.array(qpos), ground=ground)
 
 

@@ -161,6 +161,12 @@ class Robot:
             return np.array(mm.key_qpos[0], dtype=np.float64) if mm.nkey > 0 else self.standing_qpos()
         return np.array(mm.key_qpos[_name2id(mm, mujoco.mjtObj.mjOBJ_KEY, name, "keyframe")], dtype=np.float64)
 
+    def lattice_world(self, md: mujoco.MjData) -> list[np.ndarray]:
+        """Each support's lattice points in world coordinates, (N_P, 3) each, from C MuJoCo data whose
+        kinematics (`xpos`, `xmat`) are current."""
+        return [(md.xpos[b][:, None] + md.xmat[b].reshape(3, 3) @ p.T).T
+                for b, p in zip(self.support_body_ids, self.lattice)]
+
     def standing_qpos(self, qpos=None) -> np.ndarray:
         """`qpos` (default `qpos0`) with the base moved vertically so the lowest support lattice point
         rests on the floor: the highest plane geom of the world body (z = 0 without one).
@@ -173,8 +179,7 @@ class Robot:
         md = mujoco.MjData(mm)
         md.qpos[:] = q
         mujoco.mj_kinematics(mm, md)
-        lowest = min(float((md.xpos[b] + p @ md.xmat[b].reshape(3, 3).T)[:, 2].min())
-                     for b, p in zip(self.support_body_ids, self.lattice))
+        lowest = float(min(p[:, 2].min() for p in self.lattice_world(md)))
         planes = (mm.geom_type == mujoco.mjtGeom.mjGEOM_PLANE) & (mm.geom_bodyid == 0)
         floor = float(mm.geom_pos[planes, 2].max()) if planes.any() else 0.0
         q[2] += floor - lowest
