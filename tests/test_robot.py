@@ -215,6 +215,68 @@ def test_loader_geom_support_and_rotated_box_sole():
     np.testing.assert_allclose(r.ctrl_per_tau, [1 / 20])
 
 
+def _actuator_torque(r, ctrl, qpos, qvel):
+    """C MuJoCo's joint torque at the actuated dof for `ctrl` at state (qpos, qvel)."""
+    md = mujoco.MjData(r.mj_model)
+    md.qpos[:], md.qvel[:], md.ctrl[:] = qpos, qvel, ctrl
+    mujoco.mj_forward(r.mj_model, md)
+    return md.qfrc_actuator[list(r.actuated_dofs)]
+
+
+_SERVO_BOT = _BOX_BOT.replace('<motor name="m"', '<position name="m" kp="40" kv="3"')
+
+
+@pytest.mark.parametrize("servo", ["position", "velocity"])
+def test_servos_convert_to_motors(servo):
+    """A servo is refused with a hint; with servos="convert" ctrl = tau_to_ctrl(tau) applies tau at any state."""
+    xml = _SERVO_BOT if servo == "position" else _BOX_BOT.replace('<motor name="m"', '<velocity name="m" kv="7"')
+    with pytest.raises(ValueError, match="servos='convert'"):
+        load_robot(xml, supports=("sole",), lattice=BoxCorners())
+    given = mujoco.MjModel.from_xml_string(xml)
+    r = load_robot(given, supports=("sole",), lattice=BoxCorners(), servos="convert")
+    assert given.actuator_biastype[0] == mujoco.mjtBias.mjBIAS_AFFINE  # the caller's model is untouched
+    np.testing.assert_allclose([r.tau_min[0], r.tau_max[0]], [-10.0, 10.0])  # forcerange × gear
+    rng = np.random.default_rng(0)
+    for tau in (-10.0, -3.7, 0.0, 6.2, 10.0):
+        qpos = r.mj_model.qpos0.copy()
+        qpos[7] = rng.uniform(-0.8, 0.8)
+        qvel = rng.normal(size=r.nv)
+        np.testing.assert_allclose(_actuator_torque(r, r.tau_to_ctrl(np.array([tau])), qpos, qvel), [tau],
+                                   atol=1e-12)
+    # the MJX model is the converted one too
+    d = mjx.forward(r.m, mjx.make_data(r.m).replace(ctrl=jnp.asarray(r.tau_to_ctrl(np.array([4.0])))))
+    np.testing.assert_allclose(np.asarray(d.qfrc_actuator)[list(r.actuated_dofs)], [4.0], atol=1e-9)
+
+
+def test_servo_without_forcerange_is_refused():
+    xml = _SERVO_BOT.replace(' forcerange="-0.5 0.5"', "")
+    with pytest.raises(ValueError, match="no forcerange"):
+        load_robot(xml, supports=("sole",), lattice=BoxCorners(), servos="convert")
+    with pytest.raises(ValueError, match="servos must be"):
+        load_robot(_BOX_BOT, supports=("sole",), lattice=BoxCorners(), servos="motors")
+
+
+def test_joint_actuatorfrcrange_limits_the_torque():
+    """MuJoCo clips a joint's actuator force to its actuatorfrcrange: the QP's torque bounds must too."""
+    tight = _BOX_BOT.replace('range="-1 1"/>', 'range="-1 1" actuatorfrcrange="-3 4"/>')
+    r = load_robot(tight, supports=("sole",), lattice=BoxCorners())
+    np.testing.assert_allclose([r.tau_min[0], r.tau_max[0]], [-3.0, 4.0])
+    q0, v0 = r.mj_model.qpos0, np.zeros(r.nv)
+    # inside the range the torque is applied, beyond it MuJoCo clips at the bound the robot reports
+    np.testing.assert_allclose(_actuator_torque(r, r.tau_to_ctrl(np.array([3.5])), q0, v0), [3.5], atol=1e-12)
+    np.testing.assert_allclose(_actuator_torque(r, r.tau_to_ctrl(np.array([8.0])), q0, v0), [4.0], atol=1e-12)
+    # a motor without ctrl/force limits is limited by the joint's range alone
+    free = tight.replace(' ctrlrange="-1 1" forcerange="-0.5 0.5"', ' ctrllimited="false"')
+    r = load_robot(free, supports=("sole",), lattice=BoxCorners())
+    np.testing.assert_allclose([r.tau_min[0], r.tau_max[0]], [-3.0, 4.0])
+
+
+def test_option_overrides_leave_a_passed_model_alone():
+    given = mujoco.MjModel.from_xml_string(_BOX_BOT)
+    r = load_robot(given, supports=("sole",), lattice=BoxCorners(), option_overrides={"timestep": 0.004})
+    assert r.mj_model.opt.timestep == 0.004 and given.opt.timestep == 0.002
+
+
 def test_loader_explicit_lattice_per_support():
     pts = np.random.default_rng(0).normal(size=(2, 3, 3)) * 0.05
     r = load_robot(HUMANOID30_XML, supports=("left_foot", "right_foot"), lattice=pts)

@@ -17,13 +17,15 @@ order. Each actuator must be motor-like (fixed gain, no bias) on a single joint,
 
     joint force = gear * gain * ctrl,        ctrl = tau / (gear * gain)        (`Robot.tau_to_ctrl`)
 
-and `tau_min, tau_max` are the actuator limits (ctrlrange × gear × gain, forcerange × gear,
-whichever is tighter) in joint units. `S` (nu × nv) is then a pure 0/1 selection: joint forces are
-`Sᵀ tau`.
+and `tau_min, tau_max` are the actuator limits (ctrlrange × gear × gain, forcerange × gear and the
+joint's actuatorfrcrange, whichever is tighter) in joint units. `S` (nu × nv) is then a pure 0/1
+selection: joint forces are `Sᵀ tau`. Position and velocity servos can be turned into such motors at
+load time (`load_robot(..., servos="convert")`).
 """
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import os
 from collections.abc import Sequence
@@ -226,6 +228,7 @@ def load_robot(
     n_faces: int = 4,
     reference_key: str | None = None,
     option_overrides: dict | None = None,
+    servos: str = "reject",
     name: str | None = None,
 ) -> Robot:
     """Load a floating-base robot from an MJCF (path, XML string, or an `MjModel`).
@@ -238,12 +241,20 @@ def load_robot(
       reference_key: keyframe whose pose decides which box face is the sole (default: `qpos0`).
       option_overrides: `mj_model.opt` attributes set before building the MJX model, e.g.
         ``{"solver": mujoco.mjtSolver.mjSOL_NEWTON}`` for a model that uses PGS (MJX rejects PGS).
+      servos: "reject" (default) refuses position/velocity servos; "convert" turns each one into a
+        motor on the same joint and gear whose ctrl is the actuator force, limited by the servo's
+        forcerange (its kp/kv are dropped: the controller computes the torques). The robot's
+        `mj_model` and `m` are the converted model; a model passed in is never modified.
       name: a label (defaults to the model name).
 
     Raises ValueError for a model without a leading free joint, non-motor actuators, missing
     torque limits, unknown names (listing the valid ones), or a badly shaped lattice.
     """
+    if servos not in ("reject", "convert"):
+        raise ValueError(f"servos must be 'reject' or 'convert', got {servos!r}")
     mm = _as_mj_model(xml_or_path)
+    if servos == "convert":
+        _servos_to_motors(mm)
     for key, value in (option_overrides or {}).items():
         if not hasattr(mm.opt, key):
             raise ValueError(f"unknown MuJoCo option {key!r}")
@@ -298,7 +309,7 @@ def load_robot(
 
 def _as_mj_model(xml_or_path) -> mujoco.MjModel:
     if isinstance(xml_or_path, mujoco.MjModel):
-        return xml_or_path
+        return copy.copy(xml_or_path)  # overrides and conversion must not touch the caller's model
     if isinstance(xml_or_path, os.PathLike) or (
         isinstance(xml_or_path, str) and "<mujoco" not in xml_or_path
     ):
@@ -339,6 +350,41 @@ def _name2id(mm: mujoco.MjModel, obj: mujoco.mjtObj, name: str, kind: str) -> in
     return int(i)
 
 
+def _is_servo(mm: mujoco.MjModel, a: int) -> bool:
+    """<position>, <velocity> or a <general> alike: fixed gain, affine bias, no activation dynamics."""
+    return (
+        mm.actuator_gaintype[a] == mujoco.mjtGain.mjGAIN_FIXED
+        and mm.actuator_biastype[a] == mujoco.mjtBias.mjBIAS_AFFINE
+        and mm.actuator_dyntype[a] == mujoco.mjtDyn.mjDYN_NONE
+        and mm.actuator_trntype[a] == mujoco.mjtTrn.mjTRN_JOINT
+    )
+
+
+def _servos_to_motors(mm: mujoco.MjModel) -> None:
+    """Make every joint servo of `mm` a motor whose ctrl is the actuator force (in place).
+
+    A servo's force is kp·(ctrl − q) − kv·q̇ clipped to forcerange, and the joint gets gear × that
+    force. As a motor (gain 1, no bias) with ctrlrange = forcerange, ctrl is the actuator force
+    itself, so the joint torque range is the servo's. Without a forcerange the servo's torque
+    limit moves with the state, which fixed QP bounds cannot express: that is refused.
+    """
+    for a in range(mm.nu):
+        if not _is_servo(mm, a):
+            continue
+        if not mm.actuator_forcelimited[a]:
+            aname = mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_ACTUATOR, a) or f"actuator{a}"
+            raise ValueError(
+                f"servo {aname!r} has no forcerange, so its torque limit depends on the state; "
+                "give it forcerange (its peak torque) to convert it to a motor"
+            )
+        mm.actuator_gainprm[a] = 0.0
+        mm.actuator_gainprm[a, 0] = 1.0
+        mm.actuator_biasprm[a] = 0.0
+        mm.actuator_biastype[a] = mujoco.mjtBias.mjBIAS_NONE
+        mm.actuator_ctrlrange[a] = mm.actuator_forcerange[a]
+        mm.actuator_ctrllimited[a] = 1
+
+
 def _actuators(mm: mujoco.MjModel) -> dict:
     names, joints, dofs, qpos = [], [], [], []
     tau_min, tau_max, ctrl_per_tau = [], [], []
@@ -354,9 +400,13 @@ def _actuators(mm: mujoco.MjModel) -> dict:
             or mm.actuator_biastype[a] != mujoco.mjtBias.mjBIAS_NONE
             or mm.actuator_dyntype[a] != mujoco.mjtDyn.mjDYN_NONE
         ):
+            hint = (
+                "; it is a position/velocity servo: pass servos='convert' to load it as a motor"
+                if _is_servo(mm, a) else ""
+            )
             raise ValueError(
                 f"actuator {aname!r} is not motor-like (fixed gain, no bias, no dynamics); "
-                "torque control needs <motor> actuators"
+                f"torque control needs <motor> actuators{hint}"
             )
         gear = float(mm.actuator_gear[a, 0])
         gain = float(mm.actuator_gainprm[a, 0])
@@ -371,8 +421,16 @@ def _actuators(mm: mujoco.MjModel) -> dict:
             # actuator_force = gain * ctrl is clipped to forcerange, joint force = gear * actuator_force
             f = np.sort(mm.actuator_forcerange[a] * gear)
             lo, hi = max(lo, f[0]), min(hi, f[1])
+        if mm.jnt_actfrclimited[j]:
+            # MuJoCo clips the joint's total actuator force to actuatorfrcrange (joint units)
+            lo, hi = max(lo, mm.jnt_actfrcrange[j, 0]), min(hi, mm.jnt_actfrcrange[j, 1])
         if not (np.isfinite(lo) and np.isfinite(hi)):
-            raise ValueError(f"actuator {aname!r} has no torque limit: set ctrlrange or forcerange")
+            raise ValueError(
+                f"actuator {aname!r} has no torque limit: set its ctrlrange or forcerange, "
+                "or the joint's actuatorfrcrange"
+            )
+        if not lo < hi:
+            raise ValueError(f"actuator {aname!r} has an empty torque range [{lo:g}, {hi:g}]")
         names.append(aname)
         joints.append(mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_JOINT, j) or f"joint{j}")
         dofs.append(int(mm.jnt_dofadr[j]))
