@@ -31,7 +31,9 @@ def solve_qp(
     Returns:
       A `Solution` with per-problem `status` (a `Status` code), residuals and iteration count.
       Jittable, vmappable, and differentiable in reverse mode with respect to every array field of `qp`
-      (gradients through `x`, `y`, `z`, `z_box`; `warm_start` receives zero gradient).
+      (gradients through `x`, `y`, `z`, `z_box`; `warm_start` receives zero gradient). Reverse mode only
+      (`jax.grad`, `jax.vjp`, `jax.jacrev`): the derivative is a custom VJP, so `jax.jvp` / `jax.jacfwd`
+      raise; for a Jacobian use `jax.jacrev`.
 
     Raises:
       ValueError: shapes are inconsistent, or a concrete (non-traced) input holds NaN, l > u, lb > ub.
