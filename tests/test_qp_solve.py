@@ -211,6 +211,20 @@ def test_nearly_dependent_bands_with_huge_duals(eta, c2):
     np.testing.assert_allclose(sol.z, [-expect, expect], rtol=1e-6)
 
 
+def test_huge_duals_are_not_an_infeasibility_certificate():
+    """The same bands with the optimum at ‖x‖₁ ≈ 100 and duals ≈ 1e8: the dual steps grow along a near-
+    certificate whose support value is only xᵀ(Aᵀdy − Jᵀdz), which passed the relative test alone
+    (PRIMAL_INFEASIBLE at iteration 3; the Gymnasium humanoid's posture level in the closed loop too).
+    The certificate must also rule out feasible points of the iterate's size (kkt.CERT_RADIUS)."""
+    eps, eta, c2 = 1e-5, 1e-6, 100.0
+    qp = QP(P=np.eye(3), q=-np.array([0.0, c2, 1.0]), A=np.array([[0.0, 0.0, 1.0]]), b=np.array([100.0]),
+            C=np.array([[1.0, 0.0, 0.0], [1.0, eta, 0.0]]), l=np.full(2, -eps), u=np.full(2, eps))
+    sol = solve_qp(qp, solver=InteriorPoint(max_iter=200))
+    assert int(sol.status) == Status.SOLVED
+    x_ref, _, _ = clarabel_solve(qp)
+    np.testing.assert_allclose(sol.x, x_ref, atol=1e-6)
+
+
 def _status_family():
     """Same-shape QPs (n=2, 1 row): healthy, primal infeasible, unbounded, NaN data."""
     P = np.diag([1.0, 1.0])

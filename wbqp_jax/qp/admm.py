@@ -167,9 +167,11 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
         conv = kkt.converged(r, tol, rtol)
         # OSQP §3.4 certificates on the change over the block, in the original units.
         dxu, dyu, dzu, dzbu = unscale(x - st.x, y - st.y)
-        pinf = kkt.primal_infeasible(d, bnd.mask, bnd.h, dyu, bnd.mask * kkt.group_duals(d, dzu, dzbu), eps_inf)
+        pinf = kkt.primal_infeasible(d, bnd.mask, bnd.h, dyu, bnd.mask * kkt.group_duals(d, dzu, dzbu), eps_inf,
+                                     x=xu)
         pinf &= ~(r.primal <= tol + rtol * r.primal_scale)
-        dinf = kkt.dual_infeasible(d, bnd.mask, dxu, eps_inf) & ~(r.dual <= tol + rtol * r.dual_scale)
+        dinf = kkt.dual_infeasible(d, bnd.mask, dxu, eps_inf, iterate=(xu, yu, bnd.mask * kkt.group_duals(d, zu, zbu)))
+        dinf &= ~(r.dual <= tol + rtol * r.dual_scale)
         status = jnp.select(
             [~finite, conv, pinf, dinf],
             [Status.NUMERICAL_ERROR, Status.SOLVED, Status.PRIMAL_INFEASIBLE, Status.DUAL_INFEASIBLE],

@@ -319,17 +319,21 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         """(primal infeasible, dual infeasible) certificates on the step from `st` to (x, y, z)."""
         dx, dy, dz = x - st.x, y - st.y, kkt.net_split(z - st.z, mi_it, n, mask)
         dxu, dyu, dzu = lift(dx, dy, dz, affine=False)
+        xu, yu, zgu = lift(x, y, z)  # the iterate in d0's units: how large a solution the certificates rule out
+        zgu = bnd0.mask * zgu
         if elim:
-            pinf = kkt.primal_infeasible(d0, bnd0.mask, bnd0.h, dyu, bnd0.mask * dzu, prm.eps_inf)
-            return pinf, kkt.dual_infeasible(d0, bnd0.mask, dxu, prm.eps_inf)
+            pinf = kkt.primal_infeasible(d0, bnd0.mask, bnd0.h, dyu, bnd0.mask * dzu, prm.eps_inf, x=xu)
+            return pinf, kkt.dual_infeasible(d0, bnd0.mask, dxu, prm.eps_inf, iterate=(xu, yu, zgu))
         # the products of d0 from those of d, as in `contract`
         cD = sc.c * sc.D
         zl, zu, zlb, zub = kkt.split(dz, mi_it, n)
         res = (GT_apply(dy, zu - zl) - zlb + zub) / cD
         Mdx = mm(M, dx)
-        pinf = kkt.primal_infeasible(d0, bnd0.mask, bnd0.h, dyu, bnd0.mask * dzu, prm.eps_inf, ATdy_JTdz=res)
+        pinf = kkt.primal_infeasible(d0, bnd0.mask, bnd0.h, dyu, bnd0.mask * dzu, prm.eps_inf, ATdy_JTdz=res,
+                                     x=xu)
         dinf = kkt.dual_infeasible(d0, bnd0.mask, dxu, prm.eps_inf, Pdx=Mdx[:n] / cD,
-                                   Adx=Mdx[n:n + me_it] / sc.E_eq, Cdx=Mdx[n + me_it:] / sc.E_in)
+                                   Adx=Mdx[n:n + me_it] / sc.E_eq, Cdx=Mdx[n + me_it:] / sc.E_in,
+                                   iterate=(xu, yu, zgu))
         return pinf, dinf
 
     def c_of(x):

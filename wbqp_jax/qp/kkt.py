@@ -502,24 +502,40 @@ def scale_duals(sc: Scaling, y, z, z_box):
 # Infeasibility certificates.
 
 
-def primal_infeasible(d: Dense, mask, h, dy, dz, eps, ATdy_JTdz=None):
+CERT_RADIUS = 10.0
+"""A primal infeasibility certificate must rule out feasible points up to this many times the size of
+the current iterate (`primal_infeasible`)."""
+
+
+def primal_infeasible(d: Dense, mask, h, dy, dz, eps, ATdy_JTdz=None, x=None):
     """Farkas certificate on the dual step (dy, dz ≥ 0): Aᵀdy − Jᵀdz ≈ 0 and bᵀdy − hᵀdz < 0.
 
-    If x satisfied Ax = b, Jx ≥ h then bᵀdy = xᵀJᵀdz ≥ hᵀdz, so a (dy, dz) meeting both conditions
-    proves that no x does (cf. OSQP §3.4, here for one-sided groups). `ATdy_JTdz` is Aᵀdy − Jᵀdz
-    when the caller has it.
+    If x satisfied Ax = b, Jx ≥ h then bᵀdy − hᵀdz = xᵀ(Aᵀdy − Jᵀdz) + (Jx − h)ᵀdz ≥ −‖x‖₁‖Aᵀdy − Jᵀdz‖∞,
+    so a (dy, dz) with bᵀdy − hᵀdz < −R‖Aᵀdy − Jᵀdz‖∞ proves that no x with ‖x‖₁ ≤ R does (cf. OSQP
+    §3.4, here for one-sided groups). The relative test alone (both ≤ −eps·‖(dy, dz)‖) is not enough:
+    on a feasible problem whose optimum needs huge duals (nearly dependent pin bands of a WBC level) the
+    dual steps grow along a near-certificate whose support value is xᵀ(Aᵀdy − Jᵀdz), and it passed. With
+    the iterate `x` given, the certificate must also rule out every point up to `CERT_RADIUS` times its
+    size. `ATdy_JTdz` is Aᵀdy − Jᵀdz when the caller has it.
     """
     res = mm(d.A.T, dy) - JT_apply(d, dz) if ATdy_JTdz is None else ATdy_JTdz
     mx = seg_max([jnp.abs(dy), jnp.abs(dz), jnp.abs(res)])
     scale = jnp.maximum(mx[0], mx[1])
     supp = jnp.sum(jnp.concatenate([d.b * dy, -h * mask * dz]))
-    return (scale > 0) & (mx[2] <= eps * scale) & (supp <= -eps * scale)
+    ok = (scale > 0) & (mx[2] <= eps * scale) & (supp <= -eps * scale)
+    if x is not None:
+        radius = CERT_RADIUS * jnp.maximum(jnp.sum(jnp.abs(x)), 1.0)
+        ok &= supp < -radius * mx[2]
+    return ok
 
 
-def dual_infeasible(d: Dense, mask, dx, eps, Pdx=None, Adx=None, Cdx=None):
+def dual_infeasible(d: Dense, mask, dx, eps, Pdx=None, Adx=None, Cdx=None, iterate=None):
     """Unboundedness certificate on the primal step dx: P dx ≈ 0, qᵀdx < 0, A dx ≈ 0, J dx ≳ 0.
 
-    `Pdx, Adx, Cdx` are the products when the caller has them.
+    The mirror of `primal_infeasible`: at an optimum (x, y, z ≥ 0), qᵀdx = −xᵀP dx − yᵀA dx + zᵀJ dx, so
+    with `iterate = (x, y, z_groups)` given, qᵀdx must also be below −`CERT_RADIUS` times what an
+    optimum of the iterate's size could make of the step's residuals (huge duals make a near-certificate
+    of a bounded problem). `Pdx, Adx, Cdx` are the products when the caller has them.
     """
     Pdx = mm(d.P, dx) if Pdx is None else Pdx
     Adx = mm(d.A, dx) if Adx is None else Adx
@@ -528,8 +544,13 @@ def dual_infeasible(d: Dense, mask, dx, eps, Pdx=None, Adx=None, Cdx=None):
     # max(−J dx, 0) ≤ eps·scale is min(J dx) ≥ −eps·scale, since eps·scale ≥ 0
     mx = seg_max([jnp.abs(dx), jnp.abs(Pdx), jnp.abs(Adx), jnp.maximum(-Jdx, 0.0)])
     scale = mx[0]
-    ok = (mx[1] <= eps * scale) & (jnp.sum(d.q * dx) <= -eps * scale)
+    qdx = jnp.sum(d.q * dx)
+    ok = (mx[1] <= eps * scale) & (qdx <= -eps * scale)
     ok &= (mx[2] <= eps * scale) & (mx[3] <= eps * scale)
+    if iterate is not None:
+        x, y, zg = iterate
+        sx, sy, sz = seg_sum([jnp.abs(x), jnp.abs(y), jnp.abs(zg)])
+        ok &= qdx < -CERT_RADIUS * (jnp.maximum(sx, 1.0) * mx[1] + sy * mx[2] + sz * mx[3])
     return (scale > 0) & ok
 
 
