@@ -503,8 +503,8 @@ def scale_duals(sc: Scaling, y, z, z_box):
 
 
 CERT_RADIUS = 10.0
-"""A primal infeasibility certificate must rule out feasible points up to this many times the size of
-the current iterate (`primal_infeasible`)."""
+"""An infeasibility certificate must rule out feasible points (primal) or bounded optima (dual) up to
+this many times the size of the current iterate (`primal_infeasible`, `dual_infeasible`)."""
 
 
 def primal_infeasible(d: Dense, mask, h, dy, dz, eps, ATdy_JTdz=None, x=None):

@@ -73,7 +73,9 @@ class InteriorPoint:
         pins of a hierarchy level on nearly singular tasks). Converging runs never meet the test.
       refine: iterative-refinement steps per Newton solve (None → 0 in float64, 2 in float32, where
         the factor also gets a 1e-6 relative diagonal boost that refinement removes).
-      infeasibility_tol: relative tolerance of the primal/dual infeasibility certificates.
+      infeasibility_tol: relative tolerance of the primal/dual infeasibility certificates. A certificate
+        must also rule out solutions up to `kkt.CERT_RADIUS` (10) times the iterate's size, so the huge
+        duals of a feasible problem with thin bands are not taken for infeasibility.
       scaling: iterate on the Ruiz-equilibrated problem (as OSQP does; residuals, tolerances and
         status always refer to the original problem). 4 Ruiz sweeps in float64 (on the WBC levels
         as few iterations as 10 sweeps, each sweep ~30 µs at batch 1 on a CPU), 10 in float32.
@@ -165,7 +167,8 @@ class ADMM:
       check_every: iterations between termination checks / ρ updates (each block reuses one factor).
       fixed_iterations: run exactly `max_iter` iterations (no early exit, constant cost: for RL loops);
         status is still computed at the end.
-      infeasibility_tol: tolerance of OSQP's infeasibility certificates.
+      infeasibility_tol: tolerance of OSQP's infeasibility certificates (with the same
+        `kkt.CERT_RADIUS` condition as the interior point's).
       polish: when a lane ends at `max_iter`, guess its active rows from the last iterate and solve the
         equality-constrained QP they define (OSQP's polish); the result replaces the iterate, as
         `SOLVED`, only if it meets the tolerance. One n × n Cholesky per lane at the end (under `vmap`
