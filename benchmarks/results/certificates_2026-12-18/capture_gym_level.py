@@ -5,8 +5,6 @@ sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[3]
 import _robot_fixtures as fx
 from _qp_fixtures import clarabel_solve
 import wbqp_jax as wb
-from wbqp_jax import dynamics as dyn
-from wbqp_jax.tasks import TaskTerms
 from wbqp_jax.control import controller as C
 from wbqp_jax.control import sim
 from wbqp_jax.hierarchy import solve_hierarchy, level_problem
@@ -19,27 +17,21 @@ f = jax.jit(lambda d0: sim.simulate(robot, d0, pol, ctrl.init(d0), None, n_ticks
 dT, _, _, _ = f(d0)
 
 def inputs(d):
-    targets = ctrl.hold_targets(d)
-    m = robot.m
-    d = dyn.forward_terms(m, d)
-    active = C._sensed_contact(ctrl, d, targets)
-    terms = dyn.whole_body_terms(robot, m, d, active)
-    tasks, weights = {}, {}
-    for i, foot in enumerate(ctrl.feet):
-        tgt = jax.tree_util.tree_map(lambda x: x[i], targets.feet)
-        on = active[i]
-        tgt = tgt.replace(acc=tgt.acc * (1 - on), vel=tgt.vel * (1 - on), kp=tgt.kp * (1 - on),
-                          kd=tgt.kd * (1 - on) + on * ctrl.gains.contact_kd)
-        tasks[foot.name] = foot.evaluate(robot, m, d, tgt)
-        weights[foot.name] = jnp.where(on > 0.5, 1.0, targets.foot_weight[i])
-    tasks["com"] = ctrl.com.evaluate(robot, m, d, C.balance_com_target(ctrl, d, active, targets.com) if ctrl.balance is not None else targets.com)
-    tasks["pelvis"] = ctrl.pelvis.evaluate(robot, m, d, targets.pelvis)
-    tasks["torso"] = ctrl.torso.evaluate(robot, m, d, targets.torso)
-    tasks["posture"] = ctrl.posture.evaluate(robot, m, d, targets.posture)
-    tasks = {n: TaskTerms(J=t.J, b=t.b + targets.delta_b[n]) for n, t in tasks.items()}
-    return terms, tasks, weights
+    """(terms, tasks, weights) exactly as `controller_step` hands them to `solve_hierarchy`: record that call."""
+    seen = {}
 
-terms, tasks, weights = jax.jit(inputs)(dT)
+    def record(stack, terms, tasks, weights=None, layout=None):
+        seen.update(terms=terms, tasks=tasks, weights=weights)
+        return solve_hierarchy(stack, terms, tasks, weights, layout)
+
+    C.solve_hierarchy, original = record, C.solve_hierarchy
+    try:
+        C.controller_step(ctrl, ctrl.init(d), d, ctrl.hold_targets(d))
+    finally:
+        C.solve_hierarchy = original
+    return seen["terms"], seen["tasks"], seen["weights"]
+
+terms, tasks, weights = inputs(dT)
 sol = jax.jit(lambda t, k, w: solve_hierarchy(ctrl.stack, t, k, w))(terms, tasks, weights)
 print("tick", T, "status", np.asarray(sol.status), "its", np.asarray(sol.iterations))
 stack = ctrl.stack
