@@ -193,12 +193,15 @@ def test_no_strict_interior():
     np.testing.assert_allclose(C[0] @ np.asarray(sol.x), 0.1, atol=1e-8)
 
 
-@pytest.mark.parametrize("eta, c2", [(1e-5, 5.0), (1e-6, 25.0)])
+@pytest.mark.parametrize("eta, c2", [(1e-5, 5.0), (1e-6, 25.0), (1e-3, 10.0), (1e-3, 20.0)])
 def test_nearly_dependent_bands_with_huge_duals(eta, c2):
     """Two thin bands on rows that differ by η (pins of a hierarchy level on nearly dependent task rows):
     |x₁| ≤ ε and |x₁ + η x₂| ≤ ε cap x₂ at 2ε/η, and the pull toward x₂ = c₂ needs duals ≈ (c₂ − 2ε/η)/η,
-    3e5 and 5e6 here. At δ_min = 1e-8 the duals grew by only r_p/δ per iteration: MAX_ITER with both bands
-    violated. The stall test lowers δ's floor (interior_point.DELTA_STALL_F64)."""
+    3e5 and 5e6 in the first two cases. At δ_min = 1e-8 the duals grew by only r_p/δ per iteration:
+    MAX_ITER with both bands violated. The stall test lowers δ's floor (interior_point.DELTA_STALL_F64).
+    In the last two (duals 1e4 and 2e4) both slacks of each band fell to the floor with x at the bands'
+    centre: MAX_ITER with the gap stuck at 0.2 and 0.4, until such slacks were lifted to the row's values
+    (interior_point `consistent_slacks`)."""
     eps = 1e-5
     qp = QP(P=np.eye(3), q=-np.array([0.0, c2, 1.0]), A=np.array([[0.0, 0.0, 1.0]]), b=np.array([0.5]),
             C=np.array([[1.0, 0.0, 0.0], [1.0, eta, 0.0]]), l=np.full(2, -eps), u=np.full(2, eps))

@@ -336,6 +336,29 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
                                    iterate=(xu, yu, zgu))
         return pinf, dinf
 
+    def swap_sides(v):
+        """Each group entry's partner: the other side of the same two-sided row."""
+        c, b = v[:2 * mi_it].reshape(2, mi_it), v[2 * mi_it:].reshape(2, n)
+        return jnp.concatenate([c[::-1].reshape(-1), b[::-1].reshape(-1)])
+
+    paired = mask * swap_sides(mask)  # both sides of the row are finite
+
+    def consistent_slacks(s, c):
+        """Slacks of a two-sided row lifted to the row's values where both sides collapsed together.
+
+        The two slacks of a band l ≤ Jx ≤ u are separate iterates, and only the residuals
+        r = Jx − h − s tie them to x. When the optimum needs huge duals on both sides (thin bands
+        nearly dependent on each other), the proximal step lets both slacks fall to the floor while x
+        stays inside the band: s_l + s_u ≈ 0 although c_l + c_u = u − l, μ → 0 while the residuals stay,
+        and the duals only creep by r/δ per step (MAX_ITER with the gap stuck,
+        benchmarks/results/certificates_2026-12-18/thin_bands_stall.py). Both sides cannot be active
+        at once: where s_l + s_u < ½(u − l), each slack is raised to its side's value of x, which
+        zeroes that residual. Ordinary runs never meet the condition: the residuals start ≤ 0
+        (s₀ ≥ c(x₀)) and shrink by (1 − α) per step.
+        """
+        collapsed = (paired > 0) & (s + swap_sides(s) < 0.5 * (c + swap_sides(c)))
+        return jnp.where(collapsed, jnp.maximum(s, c), s)
+
     def c_of(x):
         return mask * (kkt.J_apply(x, mm(d.C, x)) - h)
 
@@ -507,8 +530,9 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         rho = jnp.maximum(prm.rho_min, (1.0 - alpha) * st.rho)
         delta = jnp.maximum(st.delta_floor, (1.0 - alpha) * st.delta)
 
-        finite = jnp.all(jnp.isfinite(jnp.concatenate([x, y, s, z])))
         pr = prods(x, y, z)
+        s = consistent_slacks(s, kkt.J_apply(x, pr.Cx) - h)
+        finite = jnp.all(jnp.isfinite(jnp.concatenate([x, y, s, z])))
         r = contract(x, y, z, pr)
         conv = kkt.converged(r, tol, rtol)
         pinf, dinf = certificates(x, y, z, st)
