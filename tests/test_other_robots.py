@@ -139,3 +139,44 @@ def test_stack_accepts_enum_values_as_strings():
         wb.Stack(levels=(("a",),), formulation="fulll")
     with pytest.raises(ValueError, match="task_tol"):
         wb.Stack(levels=(("a",),), task_tol=0.0)
+
+
+def test_point_feet_hold_their_contact_point_in_three_rows():
+    """A point foot (N_P = 1) cannot hold a moment, so the controller's foot task is the linear acceleration
+    of its contact point alone (rows 3-5, at the lattice point; here 2.5 cm below the foot origin, the
+    bottom of the sphere); the standing reference targets that point. Zero 6-D foot acceleration implies
+    zero acceleration of the point, so every lower level can only do as well or better than with 6-D feet,
+    and the posture level does strictly better (the 6-D rows fix a foot rotation the 3-dof legs cannot
+    choose freely)."""
+    import dataclasses
+
+    from wbqp_jax.control import sim
+    from wbqp_jax.control.controller import WholeBodyController, controller_step, targets_from_reference
+    from wbqp_jax.control.references import standing, standing_geometry
+
+    robot = wb.load_robot(fx._quadruped_xml(), supports=("fl_foot", "fr_foot", "hl_foot", "hr_foot"),
+                          lattice=np.array([[0.0, 0.0, -0.025]]), n_faces=6, mu=0.8, reference_key="home")
+    ctrl = WholeBodyController.create(robot, torso_body="trunk")
+    assert all(f.rows == (3, 4, 5) and f.frame.pos == (0.0, 0.0, -0.025) for f in ctrl.feet)
+    assert all(ctrl.task_dims()[f.name] == 3 for f in ctrl.feet)
+    q = robot.standing_qpos(robot.keyframe_qpos())
+    d = sim.initial_data(robot, q)
+    md = fx.mj_data(robot, q, np.zeros(robot.nv))
+    points = np.concatenate(robot.lattice_world(md))  # (N_S, 3): one point per foot
+    np.testing.assert_allclose(np.asarray(ctrl.hold_targets(d).feet.pos), points, atol=1e-9)
+    geo = standing_geometry(robot, ctrl.q_stand)
+    ref_d = sim.initial_data(robot, ctrl.q_stand)
+    ref_points = np.concatenate(robot.lattice_world(fx.mj_data(robot, ctrl.q_stand, np.zeros(robot.nv))))
+    feet_ref = targets_from_reference(ctrl, standing(geo, 0.01, 0.01).at(0), ref_d).feet.pos
+    np.testing.assert_allclose(np.asarray(feet_ref), ref_points, atol=1e-9)
+
+    sole = tuple(wb.FrameTask(dyn.Frame(name=f.frame.name, body_id=f.frame.body_id), name=f.name) for f in ctrl.feet)
+    ctrl6 = dataclasses.replace(ctrl, feet=sole, feet_point=np.zeros_like(ctrl.feet_point))
+    d = d.replace(qvel=d.qvel + 0.05 * jnp.asarray(np.random.default_rng(0).standard_normal(robot.nv)))
+    errors = {}
+    for name, c in (("point", ctrl), ("6-D", ctrl6)):
+        _, tau, info = jax.jit(lambda d, c=c: controller_step(c, c.init(d), d, c.hold_targets(d)))(d)
+        assert np.all(np.asarray(info.status) == wb.Status.SOLVED) and not bool(info.qp_failed), (name, info.status)
+        errors[name] = np.asarray(info.task_error)
+    assert np.all(errors["point"][1:] <= errors["6-D"][1:] + 1e-3), errors
+    assert errors["point"][-1] < 0.9 * errors["6-D"][-1], errors

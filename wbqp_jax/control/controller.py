@@ -17,6 +17,7 @@ Changing any of it never retraces. `info` is a `StepInfo` (per-level status, tas
 The default priority stack (highest first):
 
     0  feet             6-D frame task per foot: zero acceleration when in contact, tracking in swing
+                        (point feet, N_P = 1: the contact point's linear acceleration, 3 rows)
     1  com              whole-body COM (3 rows)
     2  pelvis, torso    orientation of the pelvis and of the torso (3 rows each)
     3  posture          every actuated joint to the standing pose (the last level also regularizes)
@@ -56,6 +57,7 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 from mujoco import mjx
 
@@ -227,6 +229,7 @@ class WholeBodyController:
     gains: Gains
     q_stand: np.ndarray  # (nq,) standing pose (posture reference)
     feet_stand_z: np.ndarray  # (N_S,) foot-origin heights when standing (contact sensing)
+    feet_point: np.ndarray  # (N_S, 3) foot task point − foot origin when standing, world axes (0 for soles)
     contact_height: float = 0.02
     contact_force: float = 20.0
     balance: Balance | None = None
@@ -246,8 +249,7 @@ class WholeBodyController:
         mm = robot.mj_model
         if robot.N_S > len(FOOT_NAMES):
             raise ValueError(f"at most {len(FOOT_NAMES)} supports are supported, robot has {robot.N_S}")
-        feet = tuple(FrameTask(frame=dyn.Frame(name=s.body, body_id=s.body_id), name=FOOT_NAMES[i])
-                     for i, s in enumerate(robot.supports))
+        feet = _foot_tasks(robot)
         pelvis_name = pelvis_body or mm.body(robot.root_body_id).name
         pelvis = FrameOrientationTask(frame=dyn.frame(robot, pelvis_name), name="pelvis")
         torso = FrameOrientationTask(frame=dyn.frame(robot, torso_body), name="torso")
@@ -278,7 +280,8 @@ class WholeBodyController:
             raise ValueError(f"Balance needs k_xi, cop_margin, hip_margin and hip >= 0, got {balance}")
         return WholeBodyController(robot=robot, feet=feet, com=com, pelvis=pelvis, torso=torso, posture=posture,
                                    stack=stack, gains=gains or Gains(), q_stand=q_stand,
-                                   feet_stand_z=geo.feet[:, 2].copy(), balance=balance,
+                                   feet_stand_z=geo.feet[:, 2].copy(),
+                                   feet_point=_foot_points(robot, feet, q_stand) - geo.feet, balance=balance,
                                    omega=float(np.sqrt(GRAVITY / z_c)),
                                    momentum=AngularMomentumTask(name="angular_momentum") if momentum else None)
 
@@ -340,6 +343,29 @@ class WholeBodyController:
                        delta_b={n: jnp.zeros(k, dt) for n, k in dims.items()})
 
 
+def _foot_tasks(robot: Robot) -> tuple[FrameTask, ...]:
+    """One frame task per support. A sole (a lattice of several points) is held by its full 6-D frame
+    acceleration; a point foot (N_P = 1) by the linear acceleration of its contact point alone
+    (rows 3-5): one point's friction cone cannot hold a moment, so a 6-D task asks for a foot rotation
+    the legs may not have (a 3-dof leg pinned at 6 rows per foot over-determines the contact level, and
+    its least-squares pins are nearly dependent: benchmarks/RESULTS.md, "Other robots")."""
+    if robot.N_P == 1:
+        return tuple(FrameTask(frame=dyn.Frame(name=s.body, body_id=s.body_id, pos=tuple(map(float, p[0]))),
+                               name=FOOT_NAMES[i], rows=(3, 4, 5))
+                     for i, (s, p) in enumerate(zip(robot.supports, robot.lattice)))
+    return tuple(FrameTask(frame=dyn.Frame(name=s.body, body_id=s.body_id), name=FOOT_NAMES[i])
+                 for i, s in enumerate(robot.supports))
+
+
+def _foot_points(robot: Robot, feet: tuple[FrameTask, ...], qpos: np.ndarray) -> np.ndarray:
+    """(N_S, 3) world positions of the foot tasks' points at `qpos`, by C MuJoCo kinematics."""
+    md = mujoco.MjData(robot.mj_model)
+    md.qpos[:] = qpos
+    mujoco.mj_kinematics(robot.mj_model, md)
+    return np.array([md.xpos[f.frame.body_id] + md.xmat[f.frame.body_id].reshape(3, 3) @ np.asarray(f.frame.pos)
+                     for f in feet])
+
+
 def targets_from_reference(ctrl: WholeBodyController, ref, d: mjx.Data) -> Targets:
     """Targets of one tick from a `references.Reference` tick `ref` (feet keep their standing,
     upright orientation; the pelvis and torso are held upright with their current heading; foot and
@@ -349,7 +375,8 @@ def targets_from_reference(ctrl: WholeBodyController, ref, d: mjx.Data) -> Targe
     n_s = ctrl.robot.N_S
     eye = jnp.broadcast_to(jnp.eye(3, dtype=dt), (n_s, 3, 3))
     zeros3 = jnp.zeros((n_s, 3), dt)
-    feet = PoseTarget(R=eye, pos=ref.feet, vel=jnp.concatenate([zeros3, ref.feet_vel], axis=1),
+    # references give foot origins; a point foot's task is at its contact point
+    feet = PoseTarget(R=eye, pos=ref.feet + jnp.asarray(ctrl.feet_point, dt), vel=jnp.concatenate([zeros3, ref.feet_vel], axis=1),
                       acc=jnp.concatenate([zeros3, ref.feet_acc], axis=1), kp=jnp.full((n_s, 6), g.foot_kp, dt),
                       kd=jnp.full((n_s, 6), g.foot_kd, dt))
     return ctrl._assemble(d, com_pos=ref.com, com_vel=ref.com_vel, com_acc=ref.com_acc, feet=feet,
