@@ -376,7 +376,8 @@ def targets_from_reference(ctrl: WholeBodyController, ref, d: mjx.Data) -> Targe
     eye = jnp.broadcast_to(jnp.eye(3, dtype=dt), (n_s, 3, 3))
     zeros3 = jnp.zeros((n_s, 3), dt)
     # references give foot origins; a point foot's task is at its contact point
-    feet = PoseTarget(R=eye, pos=ref.feet + jnp.asarray(ctrl.feet_point, dt), vel=jnp.concatenate([zeros3, ref.feet_vel], axis=1),
+    feet = PoseTarget(R=eye, pos=ref.feet + jnp.asarray(ctrl.feet_point, dt),
+                      vel=jnp.concatenate([zeros3, ref.feet_vel], axis=1),
                       acc=jnp.concatenate([zeros3, ref.feet_acc], axis=1), kp=jnp.full((n_s, 6), g.foot_kp, dt),
                       kd=jnp.full((n_s, 6), g.foot_kd, dt))
     return ctrl._assemble(d, com_pos=ref.com, com_vel=ref.com_vel, com_acc=ref.com_acc, feet=feet,

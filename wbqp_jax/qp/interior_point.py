@@ -353,8 +353,9 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         and the duals only creep by r/δ per step (MAX_ITER with the gap stuck,
         benchmarks/results/certificates_2026-12-18/thin_bands_stall.py). Both sides cannot be active
         at once: where s_l + s_u < ½(u − l), each slack is raised to its side's value of x, which
-        zeroes that residual. Ordinary runs never meet the condition: the residuals start ≤ 0
-        (s₀ ≥ c(x₀)) and shrink by (1 − α) per step.
+        zeroes that residual. Ordinary runs seldom meet the condition: the residuals start ≤ 0
+        (s₀ ≥ c(x₀)) and shrink by (1 − α) per step (on the WBC cascade, 4 of 128 benchmark states
+        took one iteration fewer on one level; the robustness sweep kept every count).
         """
         collapsed = (paired > 0) & (s + swap_sides(s) < 0.5 * (c + swap_sides(c)))
         return jnp.where(collapsed, jnp.maximum(s, c), s)
