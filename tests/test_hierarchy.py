@@ -334,3 +334,52 @@ def test_bad_inputs_raise(cascade):
         Stack((("a", "b"), ("a",)))
     with pytest.raises(ValueError, match="J must be"):
         solve_hierarchy(cascade.stack, terms, {**tt, "com": tt["com"].replace(J=tt["com"].J[:, :-1])}, w)
+
+
+def _live_drift(stack, s, tt, w):
+    """Per pinned level: max |J_k qdd − b*_k| over its live rows, in units of ε."""
+    eps = stack.resolve(np.float64).pin_tol
+    return np.asarray([
+        float(jnp.max(jnp.abs(s.achieved[k] - s.pinned[k])[_row_weights(stack.levels[k], tt, w) > 0], initial=0.0))
+        for k in range(stack.n_levels - 1)]) / eps
+
+
+def test_orthogonal_pins_keep_every_row_in_its_band(cascade):
+    """`Stack.orthogonal_pins`: the rotated band |Uᵀ(J_c qdd − b*_c)| ≤ ε/√m_c lies inside the row band, so
+    every original row stays within ε (row pins end on their band's edge, rotated ones inside it), and the
+    answer is the row pins' one to within the bands' difference."""
+    terms, tt, w = cascade.problem(LEFT_ONLY)
+    rows = cascade.solve(terms, tt, w)
+    stack = dataclasses.replace(cascade.stack, orthogonal_pins=True)
+    orth = jax.jit(lambda t, x, y: solve_hierarchy(stack, t, x, y))(terms, tt, w)
+    assert np.all(np.asarray(orth.status) == Status.SOLVED), orth.status
+    drift_rows, drift_orth = _live_drift(cascade.stack, rows, tt, w), _live_drift(stack, orth, tt, w)
+    assert np.all(drift_orth <= 1.0 + 1e-6), drift_orth
+    assert np.all(drift_orth[1:] < 0.9) and np.all(drift_rows[1:] > 0.99), (drift_orth, drift_rows)
+    _check_physical(cascade, terms, orth, LEFT_ONLY)
+    np.testing.assert_allclose(orth.tau, rows.tau, atol=1e-2 * (1.0 + float(jnp.max(jnp.abs(rows.tau)))))
+    np.testing.assert_allclose(orth.task_error, rows.task_error, rtol=1e-3, atol=1e-6)
+
+
+def test_orthogonal_pins_on_nearly_dependent_rows(cascade):
+    """A COM task repeated in its own level with its Jacobian moved by η: at η = 1e-4 the row pins fence the
+    thin direction only through the rows' small difference and the last level needs ~1.5× the iterations;
+    the SVD's rows fence it directly. At η = 0 (an exact duplicate) the rank-deficient direction is released
+    and the level still solves. Both keep every original row within ε."""
+    terms, tt, w = cascade.problem(LEFT_ONLY)
+    levels = list(cascade.levels)
+    levels[1] = levels[1] + ("com_dup",)
+    rows_stack = Stack(tuple(levels))
+    orth_stack = dataclasses.replace(rows_stack, orthogonal_pins=True)
+    solve_rows = jax.jit(lambda t, x, y: solve_hierarchy(rows_stack, t, x, y))
+    solve_orth = jax.jit(lambda t, x, y: solve_hierarchy(orth_stack, t, x, y))
+    R = jnp.asarray(np.random.default_rng(1).standard_normal(tt["com"].J.shape))
+    iters = {}
+    for eta in (1e-4, 0.0):
+        tt2 = {**tt, "com_dup": tt["com"].replace(J=tt["com"].J + eta * R)}
+        for name, solve, stack in (("rows", solve_rows, rows_stack), ("orth", solve_orth, orth_stack)):
+            s = solve(terms, tt2, w)
+            assert np.all(np.asarray(s.status) == Status.SOLVED), (eta, name, s.status)
+            assert np.all(_live_drift(stack, s, tt2, w) <= 1.0 + 1e-6), (eta, name)
+            iters[eta, name] = np.asarray(s.iterations)
+    assert iters[1e-4, "orth"][-1] < 0.8 * iters[1e-4, "rows"][-1], iters

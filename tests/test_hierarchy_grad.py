@@ -17,8 +17,7 @@ N_J = 10
 LEVELS = (("contact_0",), ("com",), ("posture",))  # support 1 is active but carries no task
 
 
-@pytest.fixture(scope="module")
-def setup():
+def _setup(**stack_options):
     t = synthetic_terms(21, n_j=N_J, mu=0.5)
     # tight torque limits so that some are active at the solution
     t = t.replace(tau_min=t.tau_min * 0.3, tau_max=t.tau_max * 0.3)
@@ -31,7 +30,7 @@ def setup():
         "com": TaskTerms(J=jnp.asarray(J_com), b=jnp.asarray([0.5, -0.3, 1.0])),
         "posture": TaskTerms(J=jnp.eye(nv)[6:], b=jnp.asarray(rng.standard_normal(N_J) * 2.0)),
     }
-    stack = Stack(LEVELS, solver=InteriorPoint(tol=1e-9, max_iter=200), pin_tol=1e-5)
+    stack = Stack(LEVELS, solver=InteriorPoint(tol=1e-9, max_iter=200), pin_tol=1e-5, **stack_options)
     c = jnp.asarray(rng.standard_normal(N_J))
 
     def loss(bs, terms):
@@ -46,6 +45,11 @@ def setup():
     return t, bs, f, g, sol
 
 
+@pytest.fixture(scope="module")
+def setup():
+    return _setup()
+
+
 def test_active_sets_are_exercised(setup):
     t, bs, f, g, sol = setup
     s = sol(bs, t)
@@ -58,21 +62,41 @@ def test_active_sets_are_exercised(setup):
     assert float(s.task_error[1]) < 1e-3 and float(s.task_error[2]) > 1e-1
 
 
-def test_gradient_matches_finite_differences(setup):
+def _check_against_finite_differences(setup, steps=(1e-6,)):
+    """Every target entry's gradient vs a central difference with the first of `steps` that agrees (a
+    further step only guards against the ± solves stopping at different iterations, a jump of ~1e-8)."""
     t, bs, f, g, sol = setup
     grad = g(bs, t)
-    h = 1e-6
+
+    def fd(name, i, h):
+        e = jnp.zeros_like(bs[name]).at[i].set(h)
+        return float((f({**bs, name: bs[name] + e}, t) - f({**bs, name: bs[name] - e}, t)) / (2 * h))
+
     for name in ("contact_0", "com", "posture"):
         for i in range(bs[name].shape[0]):
-            e = jnp.zeros_like(bs[name]).at[i].set(h)
-            plus = {**bs, name: bs[name] + e}
-            minus = {**bs, name: bs[name] - e}
-            fd = (f(plus, t) - f(minus, t)) / (2 * h)
-            an = grad[name][i]
-            assert abs(float(an - fd)) <= 1e-4 * max(1.0, abs(float(fd))), (name, i, float(an), float(fd))
+            an = float(grad[name][i])
+            fds = []
+            for h in steps:
+                fds.append(fd(name, i, h))
+                if abs(an - fds[-1]) <= 1e-4 * max(1.0, abs(fds[-1])):
+                    break
+            else:
+                raise AssertionError((name, i, an, fds))
     # the upper levels' targets reach tau only through the pinned b* of lower levels: nonzero gradients
     assert float(jnp.max(jnp.abs(grad["com"]))) > 1e-3
     assert float(jnp.max(jnp.abs(grad["contact_0"]))) > 1e-3
+
+
+def test_gradient_matches_finite_differences(setup):
+    _check_against_finite_differences(setup)
+
+
+def test_orthogonal_pins_gradient_matches_finite_differences():
+    """`Stack.orthogonal_pins`: the rotation U is held constant (stop_gradient), the pins' J_c and b*
+    carry the derivative; at this solution's active set the result is the exact derivative."""
+    setup = _setup(orthogonal_pins=True)
+    assert np.all(np.asarray(setup[4](setup[1], setup[0]).status) == Status.SOLVED)
+    _check_against_finite_differences(setup, steps=(1e-6, 1e-7))
 
 
 def test_gradient_with_respect_to_terms_is_finite(setup):

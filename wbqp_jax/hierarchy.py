@@ -19,6 +19,19 @@ so the drift does not accumulate). A generic lower-level objective presses again
 active and acts as an equality for the derivatives as well (d(J_c qdd)/d b*_c = I). `Pinning.EQUALITY`
 gives the seed's exact equality rows instead.
 
+Nearly dependent pins. When a level's rows are nearly dependent (a straight, ankle-less leg cannot move its
+foot sideways without rolling it: singular values 2e-6 and 3e-16 next to O(1) among the 12 foot rows), the
+band pins of those rows fence a direction only through their small difference, and a lower level pressing on
+it needs duals ~1/σ (1e7): the interior point then ends at `MAX_ITER` (accepted, but slow and inexact).
+`Stack.orthogonal_pins=True` pins each level's rows through their SVD, `|Uᵀ(J_c qdd − b*_c)| ≤ ε/√m_c`
+(orthogonal rows σ_i v_iᵀ, which still keep every original row within ε), and releases the directions below
+numerical rank, as the hierarchical QP solvers of Escande et al. do with a complete orthogonal decomposition.
+The rotated band is the box inscribed in the ε-ball, tighter than the row band, so lower levels keep a little
+less freedom. Measured (benchmarks/RESULTS.md, "Orthogonal pins"): on a COM task repeated with its Jacobian
+moved by 1e-4 the last level took 22 iterations against 34; on the plain cascades and on the Gymnasium
+humanoid's closed loop it changed nothing that matters, and in float32 one of 8 perturbed lanes needed 91
+iterations at level 1 against 9. It is off by default for those reasons.
+
 Regularization. Every level adds `Stack.reg` (small, keeps each level strictly convex so that the solution
 and its implicit derivative are defined); the last level adds `Stack.reg_final` on top, which makes the final
 `tau, qdd, F_s, λ` unique (minimum weighted norm among the lexicographic optima).
@@ -124,6 +137,9 @@ class Stack:
       formulation: `Formulation.REDUCED` (default) or `Formulation.FULL`.
       pinning: `Pinning.BAND` (default) or `Pinning.EQUALITY`.
       warm_start: warm start level k from level k−1's solution (default off, see `resolve`).
+      orthogonal_pins: pin each level's rows through an orthonormal basis of their span (half-width
+        ε / √m_c, rank-deficient directions released) instead of row by row (default off; see the module
+        doc, "Nearly dependent pins").
       task_tol: a level whose weighted RMS task error exceeds this is reported as not `met`.
       diff: how each level solve is differentiated (`Implicit()` default, or `Relaxed(mu)`).
 
@@ -141,6 +157,7 @@ class Stack:
     formulation: Formulation = Formulation.REDUCED
     pinning: Pinning = Pinning.BAND
     warm_start: bool = False
+    orthogonal_pins: bool = False
     task_tol: float = 1e-2
     diff: Implicit | Relaxed | None = None
 
@@ -529,10 +546,14 @@ def _prepare(stack, terms, tasks, weights, layout) -> _Prepared:
 
     # Rows of the last level are never pinned: only the rows of levels 0..K-2 get pin rows.
     pin_idx = np.flatnonzero(row_level < K - 1)
+    pin_rows = _orthogonal_pins(J, w, row_level, pin_idx, eps) if stack.orthogonal_pins else None
 
     def build_x(rows, pinned, b_star, reg_w):
-        pinned, b_star = pinned[pin_idx], b_star[pin_idx]
-        pins = Pins(J=J[pin_idx], b=jnp.where(pinned, b_star, 0.0), tol=jnp.where(pinned, eps, jnp.inf))
+        if pin_rows is None:
+            pinned, b_star = pinned[pin_idx], b_star[pin_idx]
+            pins = Pins(J=J[pin_idx], b=jnp.where(pinned, b_star, 0.0), tol=jnp.where(pinned, eps, jnp.inf))
+        else:
+            pins = pin_rows(pinned, b_star)
         qp = _level_qp(stack, layout, terms, rterms, Objective(J=J, b=b, w=rows * w), pins, Regularization())
         P_reg, q_reg = _reg_terms(stack, layout, rterms, reg_w, dtype)
         return scale_rows(qp.replace(P=qp.P + P_reg, q=qp.q + q_reg))
@@ -542,6 +563,46 @@ def _prepare(stack, terms, tasks, weights, layout) -> _Prepared:
 
     return _Prepared(stack, layout, J, b, w, row_level, sizes, rterms, dtype, level_rows, reg_arr, level_bad, D,
                      build_x, build)
+
+
+def _orthogonal_pins(J, w, row_level, pin_idx, eps):
+    """`Stack.orthogonal_pins`: each level's pins through an orthonormal basis of its rows' span.
+
+    Level c's live rows (w > 0) `J_c = U Σ Vᵀ` are pinned as `Uᵀ J_c qdd` (rows σ_i v_iᵀ, mutually
+    orthogonal) within ε / √m_c of `Uᵀ b*_c`: since ‖U d‖∞ ≤ ‖d‖₂ ≤ √m_c ‖d‖∞, every original row stays
+    within ε of its b*, and the level's own solution stays feasible. Directions with σ_i below numerical
+    rank are released: they are round-off after the row scaling, and pinning them is what needed duals of
+    ~1e7 (nearly dependent rows, benchmarks/RESULTS.md). U carries no gradient (the SVD's derivative is
+    undefined at repeated σ); the pin's J_c and b* do. Returns `(pinned (M,), b_star (M,)) -> Pins`.
+    """
+    dtype = J.dtype
+    live = (w > 0)[:, None]
+    levels = row_level[pin_idx]
+    blocks, keep, tol = [], [], []
+    for c in np.unique(levels):
+        rows = pin_idx[levels == c]
+        Jc = jax.lax.stop_gradient(jnp.where(live[rows], J[rows], 0.0))
+        m = rows.size
+        U, s, _ = jnp.linalg.svd(Jc, full_matrices=True)
+        s = jnp.concatenate([s, jnp.zeros((m - s.size,), dtype)]) if s.size < m else s
+        # numpy's matrix_rank threshold, ×10: σ_max · max(m, n) · eps
+        keep.append(s > 10.0 * jnp.max(s, initial=0.0) * max(Jc.shape) * jnp.finfo(dtype).eps)
+        blocks.append(U.T)
+        tol.append(jnp.full((m,), eps / math.sqrt(m), dtype))
+    Q = jax.scipy.linalg.block_diag(*blocks) if blocks else jnp.zeros((0, 0), dtype)
+    keep = jnp.concatenate(keep) if keep else jnp.zeros((0,), bool)
+    tol = jnp.concatenate(tol) if tol else jnp.zeros((0,), dtype)
+    Jp = Q @ jnp.where(live[pin_idx], J[pin_idx], 0.0)
+
+    def pins(pinned, b_star):
+        pinned = pinned[pin_idx]
+        b = jnp.where(pinned & live[pin_idx, 0], b_star[pin_idx], 0.0)
+        # a level is pinned as a whole (its rows are mixed by U) once any of its rows is
+        on = jax.ops.segment_max(pinned.astype(jnp.int32), jnp.asarray(levels), num_segments=int(row_level.max()) + 1)
+        on = (on[levels] > 0) & keep
+        return Pins(J=Jp, b=jnp.where(on, Q @ b, 0.0), tol=jnp.where(on, tol, jnp.inf))
+
+    return pins
 
 
 def _variable_scale(stack: Stack, layout: Layout, terms: Any, dtype) -> jax.Array:

@@ -1,8 +1,10 @@
 """Closed loop of the default controller on a fixture robot (25 ticks, hold targets): iterations and status per level and tick.
 
-    python benchmarks/results/certificates_2026-12-18/gym_closed_loop.py gym_humanoid 25
+    python benchmarks/results/certificates_2026-12-18/gym_closed_loop.py gym_humanoid 25 [orth]
+
+`orth` runs the stack with `Stack.orthogonal_pins=True` (benchmarks/RESULTS.md, "Orthogonal pins").
 """
-import sys, time, numpy as np, jax, jax.numpy as jnp
+import dataclasses, sys, time, numpy as np, jax, jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[3] / "tests"))
 import _robot_fixtures as fx
@@ -13,6 +15,8 @@ n_ticks = int(sys.argv[2]) if len(sys.argv) > 2 else 25
 robot = fx.ROBOTS[name]()
 torso = {"gym_humanoid": "torso", "quadruped": "trunk"}[name]
 ctrl = WholeBodyController.create(robot, torso_body=torso)
+if "orth" in sys.argv[3:]:
+    ctrl = dataclasses.replace(ctrl, stack=dataclasses.replace(ctrl.stack, orthogonal_pins=True))
 q0 = robot.standing_qpos(robot.keyframe_qpos())
 d0 = sim.initial_data(robot, q0)
 def policy(state, d, x):
