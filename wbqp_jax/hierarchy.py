@@ -28,9 +28,10 @@ it needs duals ~1/σ (1e7): the interior point then ends at `MAX_ITER` (accepted
 numerical rank, as the hierarchical QP solvers of Escande et al. do with a complete orthogonal decomposition.
 The rotated band is the box inscribed in the ε-ball, tighter than the row band, so lower levels keep a little
 less freedom. Measured (benchmarks/RESULTS.md, "Orthogonal pins"): on a COM task repeated with its Jacobian
-moved by 1e-4 the last level took 22 iterations against 34; on the plain cascades and on the Gymnasium
-humanoid's closed loop it changed nothing that matters, and in float32 one of 8 perturbed lanes needed 91
-iterations at level 1 against 9. It is off by default for those reasons.
+moved by 1e-4 the last level took 22 iterations against 34; on the plain cascade it changed nothing that
+matters, in the closed loops it did not help the Gymnasium humanoid and left the quadruped's posture level at
+the iteration cap on 7 of 25 ticks against 3, and in float32 one of 8 perturbed lanes needed 91 iterations at
+level 1 against 9. It is off by default for those reasons.
 
 Regularization. Every level adds `Stack.reg` (small, keeps each level strictly convex so that the solution
 and its implicit derivative are defined); the last level adds `Stack.reg_final` on top, which makes the final
