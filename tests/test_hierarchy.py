@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from _hierarchy_fixtures import humanoid_cascade_inputs, humanoid_cascade_setup, reference_solve
-from wbqp_jax.formulation import Layout, Regularization, residuals
+from wbqp_jax.formulation import Layout, Pinning, Regularization, residuals
 from wbqp_jax.hierarchy import Formulation, Stack, level_problem, level_variables, solve_hierarchy, solve_weighted
 from wbqp_jax.qp.problem import Status
 from wbqp_jax.qp.solvers import InteriorPoint
@@ -383,3 +383,24 @@ def test_orthogonal_pins_on_nearly_dependent_rows(cascade):
             assert np.all(_live_drift(stack, s, tt2, w) <= 1.0 + 1e-6), (eta, name)
             iters[eta, name] = np.asarray(s.iterations)
     assert iters[1e-4, "orth"][-1] < 0.8 * iters[1e-4, "rows"][-1], iters
+
+
+def test_equality_pins_with_a_repeated_task_keep_every_level(cascade):
+    """`Pinning.EQUALITY` with the COM task repeated exactly in its level: level 2's equality pins are
+    rank-deficient (36 rows of rank 18). Its solve used to end NUMERICAL_ERROR when the δ floor, lowered
+    after a stall of the primal residual, lost the factor, and the level was thrown away (the last level
+    then hit MAX_ITER on the fallback). The interior point now goes back to δ_min: no level falls back,
+    and every pinned row holds its b* (equalities: to the solver's residual)."""
+    terms, tt, w = cascade.problem(LEFT_ONLY)
+    levels = list(cascade.levels)
+    levels[1] = levels[1] + ("com_dup",)
+    stack = Stack(tuple(levels), pinning=Pinning.EQUALITY)
+    tt2 = {**tt, "com_dup": tt["com"]}
+    s = jax.jit(lambda t, x, y: solve_hierarchy(stack, t, x, y))(terms, tt2, w)
+    assert not np.any(np.asarray(s.fallback)), (s.status, s.fallback)
+    assert np.all(np.isin(np.asarray(s.status), [Status.SOLVED, Status.MAX_ITER])), s.status
+    assert int(s.status[-1]) == Status.SOLVED
+    for k in range(stack.n_levels - 1):
+        live = _row_weights(stack.levels[k], tt2, w) > 0
+        assert float(jnp.max(jnp.abs(s.achieved[k] - s.pinned[k])[live])) < 1e-6, k
+    _check_physical(cascade, terms, s, LEFT_ONLY)

@@ -1,6 +1,7 @@
 """Interior point (default solver): planted optima, agreement with Clarabel, degenerate cases, status."""
 
 import math
+import os
 
 import jax
 import jax.numpy as jnp
@@ -212,6 +213,23 @@ def test_nearly_dependent_bands_with_huge_duals(eta, c2):
     np.testing.assert_allclose(sol.x, x_ref, atol=1e-6)
     expect = (c2 - 2 * eps / eta) / eta  # stationarity in x₂: c₂ − x₂ = η z₂
     np.testing.assert_allclose(sol.z, [-expect, expect], rtol=1e-6)
+
+
+def test_failed_factor_at_a_lowered_delta_floor_goes_back():
+    """A hierarchy level with `Pinning.EQUALITY` and a task row repeated exactly (the embedded humanoid's
+    level 2, single support, tests/data): 36 equality rows of rank 18, consistent to 7e-14 (lstsq). The
+    primal residual stalls near 4.5e-8, the stall rule drops δ's floor to 1e-12, and the factor there loses
+    P (a non-finite step). That ended the lane NUMERICAL_ERROR, and the hierarchy threw the level away; now
+    the lane goes back to δ_min at its last finite iterate and goes on (MAX_ITER here, accepted by the
+    hierarchy). PIQP ends this problem at its iteration cap too; Clarabel solves it."""
+    data = np.load(os.path.join(os.path.dirname(__file__), "data", "equality_pins_duplicate_row_level.npz"))
+    qp = QP(**{k: jnp.asarray(data[k]) for k in data.files})
+    sol = jax.jit(lambda q: solve_qp(q, solver=InteriorPoint(max_iter=100)))(qp)
+    assert int(sol.status) in (Status.SOLVED, Status.MAX_ITER), Status(int(sol.status))
+    assert np.all(np.isfinite(np.asarray(sol.x)))
+    assert float(sol.primal_residual) < 1e-7
+    _, obj_ref, _ = clarabel_solve(qp, tol=1e-10)
+    assert abs(float(objective(qp, sol.x)) - obj_ref) <= 1e-6 * max(1.0, abs(obj_ref))
 
 
 def test_huge_duals_are_not_an_infeasibility_certificate():

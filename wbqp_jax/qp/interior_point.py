@@ -33,7 +33,9 @@ block equations against the unboosted matrices.
 Batching: the loop is a `lax.while_loop` whose condition is per-lane "not done"; under `vmap` JAX runs
 the body while any lane is active and keeps done lanes' state unchanged (select by the per-lane
 predicate), which is what keeps a converged float32 lane from drifting. A step that produces a
-non-finite value is rejected and ends that lane with `NUMERICAL_ERROR`.
+non-finite value is rejected and ends that lane with `NUMERICAL_ERROR`, unless δ's floor had been lowered
+(`DELTA_STALL_F64`): then the lane goes back to its last finite iterate at δ_min and goes on, without
+lowering again.
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ class IPState:
     delta_floor: jax.Array  # current floor of δ: prm.delta_min, lowered while the primal residual stalls
     primal: jax.Array       # primal residual of the iterate (contract units), for the stall test
     stalls: jax.Array       # consecutive iterations of that stall
+    lowerable: jax.Array    # the floor may still be lowered (False once a lowered factor failed)
     k: jax.Array
     status: jax.Array
     done: jax.Array
@@ -96,7 +99,9 @@ dual by about r_p/δ per iteration, so an optimum whose duals are ~1e7 (pins nea
 other: the two feet of an ankle-less humanoid, straight legs) was out of reach at δ_min = 1e-8 (primal
 residual stuck at 1e-5, MAX_ITER; PIQP declared it infeasible); with the floor dropped to this value after
 a stall it solves in 71 iterations (benchmarks/RESULTS.md, "Other robots"). At 1e-14 the normal form's
-AᵀA/δ lost that factor (NUMERICAL_ERROR)."""
+AᵀA/δ lost that factor (NUMERICAL_ERROR). It can be lost at 1e-12 too (36 equality rows of rank 18, an
+`Pinning.EQUALITY` level with a repeated task row): a non-finite step at a lowered floor sends the lane back
+to δ_min for good (tests/test_qp_solve.py::test_failed_factor_at_a_lowered_delta_floor_goes_back)."""
 STALL_STEPS = 3
 """Iterations in a row with the primal residual above 0.9× its last value (δ at its floor) that count as
 a stall. With 1, ordinary runs of the WBC cascade changed too (one more iteration on some levels)."""
@@ -489,7 +494,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
                          [Status.NUMERICAL_ERROR, Status.PRIMAL_INFEASIBLE, Status.SOLVED], Status.MAX_ITER)
     state = IPState(
         x=x0, y=y0, s=s0, z=z0, rho=rho0, delta=delta0, delta_floor=jnp.asarray(prm.delta_min, dtype),
-        primal=r0.primal, stalls=jnp.zeros((), jnp.int32), k=jnp.zeros((), jnp.int32),
+        primal=r0.primal, stalls=jnp.zeros((), jnp.int32), lowerable=jnp.ones((), bool), k=jnp.zeros((), jnp.int32),
         status=status0.astype(jnp.int32), done=(~ok_inputs) | impossible | conv0, pr=pr0,
     )
 
@@ -545,22 +550,31 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         # and take it at once. A no-op in float32 and on runs whose primal residual keeps falling: on the WBC cascade
         # (128 benchmark states) no iterate changes.
         stalling = ((r.primal > tol + rtol * r.primal_scale) & (r.primal > 0.9 * st.primal)
-                    & (st.delta <= st.delta_floor) & (st.delta_floor > prm.delta_stall))
+                    & (st.delta <= st.delta_floor) & (st.delta_floor > prm.delta_stall) & st.lowerable)
         stalls = jnp.where(stalling, st.stalls + 1, 0)
         lower = stalls >= STALL_STEPS
         delta_floor = jnp.where(lower, prm.delta_stall, st.delta_floor)
         delta = jnp.where(lower, delta_floor, delta)
         stalls = jnp.where(lower, 0, stalls)
+        # A non-finite step from a factor at a lowered floor (rank-deficient A: AᵀA/δ lost P) is not
+        # the end: the lane goes back to the last finite iterate and δ_min, and never lowers again.
+        retreat = ~finite & (st.delta_floor < prm.delta_min)
+        failed = ~finite & ~retreat
+        conv, pinf, dinf = conv & finite, pinf & finite, dinf & finite
         status = jnp.select(
-            [~finite, conv, pinf, dinf],
+            [failed, conv, pinf, dinf],
             [Status.NUMERICAL_ERROR, Status.SOLVED, Status.PRIMAL_INFEASIBLE, Status.DUAL_INFEASIBLE],
             Status.MAX_ITER,
         ).astype(jnp.int32)
-        done = ~finite | conv | pinf | dinf
+        done = failed | conv | pinf | dinf
         new = IPState(x=x, y=y, s=s, z=z, rho=rho, delta=delta, delta_floor=delta_floor, primal=r.primal,
-                      stalls=stalls, k=k, status=status, done=done, pr=pr)
+                      stalls=stalls, lowerable=st.lowerable, k=k, status=status, done=done, pr=pr)
         # A non-finite step is rejected: keep the last finite iterate (but count and flag it).
         keep = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), new, st)
+        delta_min = jnp.asarray(prm.delta_min, st.delta.dtype)
+        back = keep.replace(delta_floor=delta_min, delta=jnp.maximum(st.delta, delta_min), stalls=jnp.zeros_like(stalls),
+                            lowerable=jnp.zeros((), bool))
+        keep = jax.tree_util.tree_map(lambda a, b: jnp.where(retreat, a, b), back, keep)
         return keep.replace(k=k, status=status, done=done)
 
     st = jax.lax.while_loop(cond, body, state)
