@@ -103,8 +103,16 @@ AᵀA/δ lost that factor (NUMERICAL_ERROR). It can be lost at 1e-12 too (36 equ
 `Pinning.EQUALITY` level with a repeated task row): a non-finite step at a lowered floor sends the lane back
 to δ_min for good (tests/test_qp_solve.py::test_failed_factor_at_a_lowered_delta_floor_goes_back)."""
 STALL_STEPS = 3
-"""Iterations in a row with the primal residual above 0.9× its last value (δ at its floor) that count as
-a stall. With 1, ordinary runs of the WBC cascade changed too (one more iteration on some levels)."""
+"""Iterations in a row with δ at its floor that count as a stall: the primal residual above 0.9× its last
+value, or (before convergence) a full step (α ≥ SLOW_ALPHA) that cut it by less than SLOW_RATE. With 1,
+ordinary runs of the WBC cascade changed too (one more iteration on some levels)."""
+SLOW_ALPHA = 0.9
+SLOW_RATE = 0.5
+"""A full step at δ_min that leaves more than half of the primal residual is the proximal method's linear
+rate ≈ δ/(δ + σ) along a direction of the equality/active rows with curvature σ ~ δ: nearly dependent pins.
+The duality gap then falls at the same rate (gap ≈ y·r_p with large y): a quadruped's posture level on two
+diagonal feet needed 53 iterations at δ_min (both residuals falling ×0.56 per step with α = 1 and μ at
+1e-20), 20 with the floor lowered (tests/test_other_robots.py::test_batched_contact_states_on_the_quadruped)."""
 FLOAT32_BOOST = 1e-6
 """Relative diagonal boost of the float32 factors (≈ 8 unit roundoffs). Refinement is a fixed-point
 iteration with the boosted factor, so it contracts slowly along directions whose curvature is below
@@ -546,11 +554,12 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         dinf &= ~(r.dual <= tol + rtol * r.dual_scale)
         k = st.k + 1
         # Stall of the primal residual with δ already at its floor: the duals cannot grow fast enough
-        # (DELTA_STALL_F64). After STALL_STEPS such iterations in a row, drop the floor to DELTA_STALL_F64
-        # and take it at once. A no-op in float32 and on runs whose primal residual keeps falling: on the WBC cascade
-        # (128 benchmark states) no iterate changes.
-        stalling = ((r.primal > tol + rtol * r.primal_scale) & (r.primal > 0.9 * st.primal)
-                    & (st.delta <= st.delta_floor) & (st.delta_floor > prm.delta_stall) & st.lowerable)
+        # (DELTA_STALL_F64), or full steps shrink it only linearly (SLOW_RATE). After STALL_STEPS such
+        # iterations in a row, drop the floor to DELTA_STALL_F64 and take it at once. A no-op in float32;
+        # on the WBC cascade (128 benchmark states, cascade_bits.py) no iterate changes.
+        stuck = (r.primal > tol + rtol * r.primal_scale) & (r.primal > 0.9 * st.primal)
+        slow = ~conv & (alpha >= SLOW_ALPHA) & (r.primal > SLOW_RATE * st.primal)
+        stalling = (stuck | slow) & (st.delta <= st.delta_floor) & (st.delta_floor > prm.delta_stall) & st.lowerable
         stalls = jnp.where(stalling, st.stalls + 1, 0)
         lower = stalls >= STALL_STEPS
         delta_floor = jnp.where(lower, prm.delta_stall, st.delta_floor)

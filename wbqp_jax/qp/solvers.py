@@ -68,9 +68,10 @@ class InteriorPoint:
         1e-6 / 1e-3 in float32: the step matrix holds AᵀA/δ and Jᵀ W⁻¹ J (W⁻¹ ≤ 1/δ) next to P + ρI,
         and its Cholesky factor must stay accurate in the working precision. Float64 lowers δ's floor
         to 1e-12 once the primal residual has stalled for 3 iterations with δ at `delta_min` (it falls
-        by less than 10 % each): the proximal step moves each dual by about r_p/δ per iteration, too
-        little when the optimal duals are ~1e5–1e7 (thin bands on nearly dependent rows, as the
-        pins of a hierarchy level on nearly singular tasks). Converging runs never meet the test.
+        by less than 10 % each, or by less than half on a full step before convergence): the proximal
+        step moves each dual by about r_p/δ per iteration, too little when the optimal duals are
+        ~1e5–1e7 (thin bands on nearly dependent rows, as the pins of a hierarchy level on nearly
+        singular tasks), and it converges only linearly along rows whose curvature is ~δ.
       refine: iterative-refinement steps per Newton solve (None → 0 in float64, 2 in float32, where
         the factor also gets a 1e-6 relative diagonal boost that refinement removes).
       infeasibility_tol: relative tolerance of the primal/dual infeasibility certificates. A certificate
