@@ -232,6 +232,22 @@ def test_failed_factor_at_a_lowered_delta_floor_goes_back():
     assert abs(float(objective(qp, sol.x)) - obj_ref) <= 1e-6 * max(1.0, abs(obj_ref))
 
 
+def test_linear_tail_on_nearly_dependent_pins_lowers_the_delta_floor():
+    """The quadruped's posture level with two diagonal feet down (tests/data; 46 variables, 9 pinned
+    equality rows): at δ_min = 1e-8 full steps (α = 1, μ at 1e-20) cut the primal residual and the gap
+    only ×0.56 each, the proximal method's linear rate along nearly dependent pins, and the level took 53
+    iterations (MAX_ITER at the hierarchy's 50). Such steps now count as a stall, the floor drops to 1e-12
+    and it solves in about 20."""
+    data = np.load(os.path.join(os.path.dirname(__file__), "data", "quadruped_posture_diagonal_feet.npz"))
+    qp = QP(**{k: jnp.asarray(data[k]) for k in data.files})
+    cfg = InteriorPoint(max_iter=50, cost_ratio=float("inf"), augment=0.0)  # as Stack.resolve sets it
+    sol = jax.jit(lambda q: solve_qp(q, solver=cfg))(qp)
+    assert int(sol.status) == Status.SOLVED, Status(int(sol.status))
+    assert int(sol.iterations) <= 30, int(sol.iterations)
+    _, obj_ref, _ = clarabel_solve(qp, tol=1e-10)
+    assert abs(float(objective(qp, sol.x)) - obj_ref) <= 1e-7 * max(1.0, abs(obj_ref))
+
+
 def test_huge_duals_are_not_an_infeasibility_certificate():
     """The same bands with the optimum at ‖x‖₁ ≈ 100 and duals ≈ 1e8: the dual steps grow along a near-
     certificate whose support value is only xᵀ(Aᵀdy − Jᵀdz), which passed the relative test alone
