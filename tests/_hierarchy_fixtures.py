@@ -231,6 +231,24 @@ def humanoid_cascade_setup(dtype=np.float64):
     return robot, tasks, levels
 
 
+def humanoid_cascade_state(robot):
+    """`(qpos0, qvel0, offsets)`: the state and target offsets the hierarchy tests and their certificate
+    scripts share: the keyframe pose, a small seeded velocity, and feed-forward offsets that push every
+    level off its hold target (the posture offsets from the same generator, after qvel0)."""
+    m = robot.mj_model
+    rng = np.random.default_rng(0)
+    qpos0 = jnp.asarray(m.key_qpos[0])
+    qvel0 = jnp.asarray(0.05 * rng.standard_normal(m.nv))
+    offsets = dict(
+        com=jnp.asarray([0.3, -0.2, 0.5]),
+        angular_momentum=jnp.asarray([0.5, -0.3, 0.2]),
+        pelvis=jnp.asarray([0.5, 0.2, -0.3]),
+        swing=jnp.asarray([0.0, 0.0, 0.0, 0.1, 0.0, 1.0]),
+        posture=jnp.asarray(rng.standard_normal(m.nu)),
+    )
+    return qpos0, qvel0, offsets
+
+
 def humanoid_cascade_inputs(robot, tasks, qpos, qvel, active, offsets):
     """`(terms, task_terms, weights)` at the state (qpos, qvel) for a contact state `active` (2,), with the
     tasks' targets = hold-current-pose targets plus `offsets` (a dict name → extra feed-forward acc)."""

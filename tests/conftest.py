@@ -32,3 +32,15 @@ def _release_executables():
     yield
     jax.clear_caches()
     gc.collect()
+
+
+# Modules that compile the MJX environment or PPO (minutes each on a 2-core CPU) run first: under
+# pytest-xdist's file scheduling (scripts/test.sh) the heaviest files then overlap the light ones instead
+# of running last, side by side, after every other file is done.
+HEAVY_FIRST = ("test_train_sharded.py", "test_train.py", "test_notebooks.py", "test_env.py", "test_env_qp.py",
+               "test_control.py", "test_other_robots.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(HEAVY_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(HEAVY_FIRST)))  # stable: file order kept otherwise

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from _hierarchy_fixtures import humanoid_cascade_inputs, humanoid_cascade_setup, reference_solve
+from _hierarchy_fixtures import humanoid_cascade_inputs, humanoid_cascade_setup, humanoid_cascade_state, reference_solve
 from wbqp_jax.formulation import Layout, Pinning, Regularization, residuals
 from wbqp_jax.hierarchy import Formulation, Stack, level_problem, level_variables, solve_hierarchy, solve_weighted
 from wbqp_jax.qp.problem import Status
@@ -23,17 +23,7 @@ class Cascade:
     def __init__(self):
         self.robot, self.tasks, self.levels = humanoid_cascade_setup()
         self.stack = Stack(self.levels)
-        m = self.robot.mj_model
-        self.qpos0 = jnp.asarray(m.key_qpos[0])
-        rng = np.random.default_rng(0)
-        self.qvel0 = jnp.asarray(0.05 * rng.standard_normal(m.nv))
-        self.offsets = dict(
-            com=jnp.asarray([0.3, -0.2, 0.5]),
-            angular_momentum=jnp.asarray([0.5, -0.3, 0.2]),
-            pelvis=jnp.asarray([0.5, 0.2, -0.3]),
-            swing=jnp.asarray([0.0, 0.0, 0.0, 0.1, 0.0, 1.0]),
-            posture=jnp.asarray(rng.standard_normal(30)),
-        )
+        self.qpos0, self.qvel0, self.offsets = humanoid_cascade_state(self.robot)
         robot, tasks = self.robot, self.tasks
         self.inputs = jax.jit(
             lambda qpos, qvel, active, offsets: humanoid_cascade_inputs(robot, tasks, qpos, qvel, active, offsets)

@@ -159,6 +159,11 @@ def test_point_feet_hold_their_contact_point_in_three_rows():
     ctrl = WholeBodyController.create(robot, torso_body="trunk")
     assert all(f.rows == (3, 4, 5) and f.frame.pos == (0.0, 0.0, -0.025) for f in ctrl.feet)
     assert all(ctrl.task_dims()[f.name] == 3 for f in ctrl.feet)
+    # built directly, without feet_point, the controller derives the same offsets as create's
+    fields = {f.name: getattr(ctrl, f.name) for f in dataclasses.fields(ctrl) if f.name != "feet_point"}
+    np.testing.assert_allclose(WholeBodyController(**fields).feet_point, ctrl.feet_point, atol=1e-12)
+    with pytest.raises(ValueError, match="feet_point must be"):
+        WholeBodyController(**fields, feet_point=np.zeros((2, 3)))
     q = robot.standing_qpos(robot.keyframe_qpos())
     d = sim.initial_data(robot, q)
     md = fx.mj_data(robot, q, np.zeros(robot.nv))

@@ -229,12 +229,24 @@ class WholeBodyController:
     gains: Gains
     q_stand: np.ndarray  # (nq,) standing pose (posture reference)
     feet_stand_z: np.ndarray  # (N_S,) foot-origin heights when standing (contact sensing)
-    feet_point: np.ndarray  # (N_S, 3) foot task point − foot origin when standing, world axes (0 for soles)
+    # (N_S, 3) foot task point − foot origin when standing, world axes (0 for soles); None → from `feet`
+    # and `q_stand` by C MuJoCo kinematics, as `create` does
+    feet_point: np.ndarray | None = None
     contact_height: float = 0.02
     contact_force: float = 20.0
     balance: Balance | None = None
     omega: float = 1.0  # √(g / z_c) of the standing pose (Balance)
     momentum: AngularMomentumTask | None = None
+
+    def __post_init__(self) -> None:
+        if self.feet_point is None:
+            from wbqp_jax.control.references import standing_geometry
+
+            pts = _foot_points(self.robot, self.feet, self.q_stand) - standing_geometry(self.robot, self.q_stand).feet
+            object.__setattr__(self, "feet_point", pts)
+        shape = np.shape(self.feet_point)
+        if shape != (self.robot.N_S, 3):
+            raise ValueError(f"feet_point must be (N_S, 3) = ({self.robot.N_S}, 3), one offset per support; got {shape}")
 
     @staticmethod
     def create(robot: Robot, *, gains: Gains | None = None, solver=None, torso_body: str = "torso",

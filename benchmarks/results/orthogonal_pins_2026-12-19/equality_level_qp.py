@@ -4,17 +4,12 @@ import sys
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parents[3] / "tests"))
 import jax, jax.numpy as jnp, numpy as np
 jax.config.update("jax_enable_x64", True)
-from _hierarchy_fixtures import humanoid_cascade_inputs, humanoid_cascade_setup, reference_solve
+from _hierarchy_fixtures import humanoid_cascade_inputs, humanoid_cascade_setup, humanoid_cascade_state, reference_solve
 from wbqp_jax.hierarchy import Stack, solve_hierarchy, Pinning, level_problem
 from wbqp_jax.tasks import TaskTerms
 from wbqp_jax import solve_qp, InteriorPoint
 robot, tasks, levels = humanoid_cascade_setup()
-m = robot.mj_model
-qpos0 = jnp.asarray(m.key_qpos[0]); rng = np.random.default_rng(0)
-qvel0 = jnp.asarray(0.05 * rng.standard_normal(m.nv))
-offsets = dict(com=jnp.asarray([0.3, -0.2, 0.5]), angular_momentum=jnp.asarray([0.5, -0.3, 0.2]),
-    pelvis=jnp.asarray([0.5, 0.2, -0.3]), swing=jnp.asarray([0.0, 0.0, 0.0, 0.1, 0.0, 1.0]),
-    posture=jnp.asarray(rng.standard_normal(30)))
+qpos0, qvel0, offsets = humanoid_cascade_state(robot)
 levels = (levels[0], levels[1] + ("com_dup",), levels[2], levels[3])
 terms, tt, w = jax.jit(lambda a: humanoid_cascade_inputs(robot, tasks, qpos0, qvel0, a, offsets))(jnp.asarray((1.0, 0.0)))
 tt = {**tt, "com_dup": TaskTerms(J=tt["com"].J, b=tt["com"].b)}
