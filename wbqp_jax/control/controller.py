@@ -293,7 +293,7 @@ class WholeBodyController:
         return WholeBodyController(robot=robot, feet=feet, com=com, pelvis=pelvis, torso=torso, posture=posture,
                                    stack=stack, gains=gains or Gains(), q_stand=q_stand,
                                    feet_stand_z=geo.feet[:, 2].copy(),
-                                   feet_point=_foot_points(robot, feet, q_stand) - geo.feet, balance=balance,
+                                   balance=balance,
                                    omega=float(np.sqrt(GRAVITY / z_c)),
                                    momentum=AngularMomentumTask(name="angular_momentum") if momentum else None)
 
