@@ -14,15 +14,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
-from qp_robustness import CLARABEL  # Clarabel's status names → ours (this script's folder is on sys.path)
+from qp_robustness import CLARABEL, score  # this script's folder is on sys.path
 
 from wbqp_jax.qp.problems import OSQP_CLASSES as CLASSES
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 
 def main():
@@ -37,10 +34,9 @@ def main():
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
-    from _qp_fixtures import clarabel_solve, objective
+    from _qp_fixtures import clarabel_solve
 
-    from wbqp_jax import ADMM, InteriorPoint, Status, solve_qp
+    from wbqp_jax import ADMM, InteriorPoint, solve_qp
 
     solver = InteriorPoint() if a.solver == "ipm" else ADMM()
     solve = jax.jit(lambda qp: solve_qp(qp, solver))
@@ -53,16 +49,9 @@ def main():
         rng = np.random.default_rng(1)
         problems = [CLASSES[name](rng) for _ in range(a.problems)]
         refs = [clarabel_solve(qp, tol=1e-10)[1:] for qp in problems]
+        refs = [(CLARABEL.get(st, st), obj) for obj, st in refs]
         for dt in a.dtype:
-            its, wrong, err = [], 0, 0.0
-            for qp, (obj_ref, st_ref) in zip(problems, refs):
-                sol = solve(jax.tree_util.tree_map(lambda v: jnp.asarray(v, dt), qp))
-                st = Status(int(sol.status)).name
-                its.append(int(sol.iterations))
-                wrong += st != CLARABEL.get(st_ref, st_ref)
-                if st == "SOLVED":
-                    f = objective(qp, np.asarray(sol.x, np.float64))
-                    err = max(err, abs(f - obj_ref) / max(1.0, abs(obj_ref)))
+            its, wrong, err = score(solve, problems, refs, dt)
             n = problems[0].P.shape[0]
             rows.append(dict(cls=name, n=n, dtype=dt, it_mean=float(np.mean(its)), it_max=max(its),
                              status_mismatch=wrong, rel_obj_err=err))

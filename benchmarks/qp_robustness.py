@@ -22,6 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
+# the tests' reference wrapper and objective (_qp_fixtures)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
 N, M_EQ, M_IN = 40, 10, 30
 FAMILIES = ("generic", "lowrank", "lp", "scaled", "redundant", "fixed_vars", "eq_rows_in_C", "big_q",
             "one_sided", "infeasible_eq_box", "infeasible_rows", "unbounded")
@@ -87,6 +90,28 @@ def family(name, rng):
     return d
 
 
+def score(solve, problems, refs, dtype, expected=None, inputs=None):
+    """Solve each problem in `dtype`: iterations, statuses off the reference's (or `expected`), and the
+    worst relative objective error where both solved. `refs` holds (status in our names, objective);
+    `inputs`, if given, are the problems as handed to the solver (e.g. infinite bounds spelled ±1e20)."""
+    import jax
+    import jax.numpy as jnp
+    from _qp_fixtures import objective
+
+    from wbqp_jax import Status
+
+    its, wrong, err = [], 0, 0.0
+    for qp, qp_in, (st_ref, obj_ref) in zip(problems, inputs or problems, refs):
+        sol = solve(jax.tree_util.tree_map(lambda v: jnp.asarray(v, dtype), qp_in))
+        st = Status(int(sol.status)).name
+        its.append(int(sol.iterations))
+        wrong += st != (expected or st_ref)
+        if st == "SOLVED" and st_ref == "SOLVED":
+            f = objective(qp, np.asarray(sol.x, np.float64))
+            err = max(err, abs(f - obj_ref) / max(1.0, abs(obj_ref)))
+    return its, wrong, err
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--dtype", nargs="+", default=["float64", "float32"], choices=["float64", "float32"])
@@ -102,12 +127,9 @@ def main():
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
+    from _qp_fixtures import clarabel_solve  # the tests' reference wrapper
 
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-    from _qp_fixtures import clarabel_solve, objective  # the tests' reference wrapper
-
-    from wbqp_jax import ADMM, QP, InteriorPoint, Status, solve_qp
+    from wbqp_jax import ADMM, QP, InteriorPoint, solve_qp
 
     solver = InteriorPoint(cost_ratio=a.cost_ratio) if a.solver == "ipm" else ADMM()
     solve = jax.jit(lambda qp: solve_qp(qp, solver))
@@ -117,26 +139,18 @@ def main():
     print("| family | dtype | iterations mean / max | status ≠ Clarabel | max rel. objective error |")
     print("|---|---|---|---|---|")
     for name in a.families:
-        refs = []
         rng = np.random.default_rng(0)
-        problems = [family(name, rng) for _ in range(a.problems)]
+        problems = [QP(**family(name, rng)) for _ in range(a.problems)]
+        spelled = None
         if a.inf_as is not None:  # the references keep ±inf
-            spelled = [{k: np.where(np.isinf(v), np.sign(v) * a.inf_as, v) for k, v in d.items()} for d in problems]
-        else:
-            spelled = problems
-        for d in problems:
-            _, obj, st = clarabel_solve(QP(**d), tol=1e-10)
+            spelled = [jax.tree_util.tree_map(lambda v: np.where(np.isinf(v), np.sign(v) * a.inf_as, v), qp)
+                       for qp in problems]
+        refs = []
+        for qp in problems:
+            _, obj, st = clarabel_solve(qp, tol=1e-10)
             refs.append((CLARABEL.get(st, st), obj))
         for dt in a.dtype:
-            its, wrong, err = [], 0, 0.0
-            for d, d_in, (st_ref, obj_ref) in zip(problems, spelled, refs):
-                sol = solve(QP(**{k: jnp.asarray(v, dt) for k, v in d_in.items()}))
-                st = Status(int(sol.status)).name
-                its.append(int(sol.iterations))
-                wrong += st != EXPECTED.get(name, st_ref)
-                if st == "SOLVED" and st_ref == "SOLVED":
-                    f = objective(QP(**d), np.asarray(sol.x, np.float64))
-                    err = max(err, abs(f - obj_ref) / max(1.0, abs(obj_ref)))
+            its, wrong, err = score(solve, problems, refs, dt, EXPECTED.get(name), spelled)
             rows.append(dict(family=name, dtype=dt, it_mean=float(np.mean(its)), it_max=max(its),
                              status_mismatch=wrong, rel_obj_err=err))
             print(f"| {name} | {dt} | {np.mean(its):.1f} / {max(its)} | {wrong} | {err:.1e} |", flush=True)

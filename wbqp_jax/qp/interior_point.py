@@ -103,9 +103,11 @@ AᵀA/δ lost that factor (NUMERICAL_ERROR). It can be lost at 1e-12 too (36 equ
 `Pinning.EQUALITY` level with a repeated task row): a non-finite step at a lowered floor sends the lane back
 to δ_min for good (tests/test_qp_solve.py::test_failed_factor_at_a_lowered_delta_floor_goes_back)."""
 STALL_STEPS = 3
-"""Iterations in a row with δ at its floor that count as a stall: the primal residual above 0.9× its last
-value, or (before convergence) a full step (α ≥ SLOW_ALPHA) that cut it by less than SLOW_RATE. With 1,
+"""Iterations in a row with δ at its floor that count as a stall: the primal residual above STUCK_RATE× its
+last value, or (before convergence) a full step (α ≥ SLOW_ALPHA) that cut it by less than SLOW_RATE. With 1,
 ordinary runs of the WBC cascade changed too (one more iteration on some levels)."""
+STUCK_RATE = 0.9
+"""A residual that keeps more than this share of its last value, whatever the step, is stuck."""
 SLOW_ALPHA = 0.9
 SLOW_RATE = 0.5
 """A full step at δ_min that leaves more than half of the primal residual is the proximal method's linear
@@ -557,7 +559,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         # (DELTA_STALL_F64), or full steps shrink it only linearly (SLOW_RATE). After STALL_STEPS such
         # iterations in a row, drop the floor to DELTA_STALL_F64 and take it at once. A no-op in float32;
         # on the WBC cascade (128 benchmark states, cascade_bits.py) no iterate changes.
-        stuck = (r.primal > tol + rtol * r.primal_scale) & (r.primal > 0.9 * st.primal)
+        stuck = (r.primal > tol + rtol * r.primal_scale) & (r.primal > STUCK_RATE * st.primal)
         slow = ~conv & (alpha >= SLOW_ALPHA) & (r.primal > SLOW_RATE * st.primal)
         stalling = (stuck | slow) & (st.delta <= st.delta_floor) & (st.delta_floor > prm.delta_stall) & st.lowerable
         stalls = jnp.where(stalling, st.stalls + 1, 0)
