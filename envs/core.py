@@ -10,7 +10,7 @@ The thin Python shells (`envs.gym_env`, `envs.vector_env`, `envs.sb3`) hold a St
 One policy step: sanitize the action (clip to [-1, 1], NaN → 0, both flagged in `info`), start or
 continue a push, run the action layer (joint PD at every physics substep, or the QP cascade once with
 τ held), advance MJX `sim_substeps` times, then compute observation, named reward terms,
-termination (fall or non-finite physics) and truncation (time limit).
+termination (fall, or non-finite or blown-up physics: `QVEL_BLOWUP`) and truncation (time limit).
 """
 
 from __future__ import annotations
@@ -30,6 +30,13 @@ from wbqp_jax._pytree import pytree_dataclass
 
 OBS_BOUND = 100.0
 """Observations are clipped to [-OBS_BOUND, OBS_BOUND] (a blow-up never reaches the policy as inf)."""
+
+QVEL_BLOWUP = 100.0
+"""A generalized velocity above this (rad/s or m/s; 16 turns a second) is a simulation blow-up, treated
+like non-finite physics: the episode ends with the termination penalty and no other reward. Before it, a
+finite blow-up paid −ω² through `ang_vel_xy`: in one 4096-env PPO iteration the term's mean went from
+−0.38 to −1.83 (≈ 350 rad/s of base rotation over one env's rollout), the mean reward from 1.45 to 0.01
+and the value loss from 7 to 9 359 (benchmarks/RESULTS.md, GPU 2026-12-20)."""
 
 EPISODE_SALT = 0x5EED
 """`next_episode_key(state)` folds this into the state's rng: the key of the episode that follows."""
@@ -222,6 +229,7 @@ class HumanoidEnv:
             d = jax.lax.fori_loop(0, cfg.sim_substeps, lambda _, d: physics(d, tau), d)
 
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
+        finite &= jnp.max(jnp.abs(d.qvel)) < QVEL_BLOWUP  # a finite blow-up counts as non-finite
         fell = self._fallen(d) | ~finite
         qp_failed = (qp_failed | ~jnp.all(jnp.isfinite(tau))).astype(jnp.float32)
 

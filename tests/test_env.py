@@ -227,6 +227,18 @@ def test_fall_terminates_not_truncates():
     assert float(s.metrics["alive"]) == 0.0
 
 
+def test_finite_blowup_terminates_without_its_reward_terms():
+    """A lane whose base spins at 400 rad/s (finite, but a simulation blow-up) ends like a non-finite
+    one: termination penalty only, no −ω² from `ang_vel_xy` (envs.core.QVEL_BLOWUP)."""
+    fns = compiled(CFG)
+    s = fns.reset(jax.random.PRNGKey(2))
+    spin = s.data.qvel.at[3].set(400.0)
+    s = fns.step(s.replace(data=s.data.replace(qvel=spin)), jnp.zeros(fns.env.action_size))
+    assert float(s.terminated) == 1.0 and float(s.info["physics_nan"]) == 1.0
+    assert float(s.metrics["ang_vel_xy"]) == 0.0
+    np.testing.assert_allclose(float(s.reward), -CFG.reward.termination, rtol=1e-12)
+
+
 def test_pushes_happen_with_the_configured_impulse():
     fns = compiled(CFG)
     s = fns.reset(jax.random.PRNGKey(3))

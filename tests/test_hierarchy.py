@@ -252,6 +252,21 @@ def test_stack_defaults_resolve_per_dtype():
     assert explicit.pin_tol == 3e-3 and explicit.solver.delta_min == 1e-4  # set fields are kept
 
 
+def test_warm_started_levels_reach_the_cold_solution(cascade):
+    """`Stack.warm_start=True` (levels 1.. start from the level above's solution; level 0 is solved cold
+    outside the scan) ends where the default cold cascade does, and level 0 is the same solve."""
+    terms, tt, w = cascade.problem(LEFT_ONLY)
+    cold = cascade.solve(terms, tt, w)
+    warm_stack = dataclasses.replace(cascade.stack, warm_start=True)
+    warm = jax.jit(lambda terms, tt, w: solve_hierarchy(warm_stack, terms, tt, w))(terms, tt, w)
+    assert np.all(np.asarray(warm.status) == Status.SOLVED), warm.status
+    assert int(warm.iterations[0]) == int(cold.iterations[0])
+    assert not np.array_equal(np.asarray(warm.iterations[1:]), np.asarray(cold.iterations[1:]))  # warm: another path
+    np.testing.assert_allclose(warm.tau, cold.tau, atol=1e-3, rtol=1e-4)
+    np.testing.assert_allclose(warm.qdd, cold.qdd, atol=1e-4, rtol=1e-4)
+    _check_physical(cascade, terms, warm, LEFT_ONLY)
+
+
 def test_new_targets_do_not_retrace(cascade):
     count = {"n": 0}
 

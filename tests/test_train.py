@@ -66,6 +66,7 @@ def test_jax_ppo_tiny_run_completes_and_loss_decreases():
     for _ in range(3):
         ts, m = iteration(ts)
         history.append(jax.device_get(m))
+    assert iteration._cache_size() == 1  # the state keeps its avals (weak types too): compiled once
     for m in history:
         assert all(np.isfinite(float(v)) for v in m.values())
         assert float(m["loss_after"]) < float(m["loss_before"]), m  # each update lowers the PPO loss

@@ -114,7 +114,9 @@ def init_params(key: jax.Array, obs_size: int, action_size: int, cfg: JaxPPOConf
     k_pi, k_v = jax.random.split(key)
     return {
         "pi": _init_mlp(k_pi, (obs_size, *cfg.hidden, action_size), 0.01),
-        "log_std": jnp.full(action_size, cfg.log_std_init),
+        # an explicit dtype: a Python-float fill is weak-typed, the updated log_std is not, and the second
+        # call of the jitted iteration then retraced and recompiled it all (105 s on an H200)
+        "log_std": jnp.full(action_size, cfg.log_std_init, dtype=jnp.result_type(float)),
         "v": _init_mlp(k_v, (obs_size, *cfg.hidden, 1), 1.0),
     }
 

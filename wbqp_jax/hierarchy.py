@@ -41,7 +41,8 @@ Work reuse. All K level QPs are built with identical shapes (every task row of t
 level: as objective rows with weight 0 outside its level, as pin rows released with ±inf bounds until its
 level is solved; the last level's rows are never pinned and get no pin rows), so the levels run in one
 `lax.scan` (one compiled solver, not K). Each level can be warm started from the previous level's
-primal-dual solution (`Stack.warm_start`, off by default: measured slower on the humanoid, see `Stack.resolve`).
+primal-dual solution (`Stack.warm_start`, off by default: measured slower on the humanoid, see `Stack.resolve`);
+level 0 has none to start from, so warm starts solve it outside the scan (a second compiled solver).
 
 Precision. `Stack`'s `None` defaults (pin band, regularization, the interior point's δ floor) resolve per
 dtype when the stack is solved (`Stack.resolve`): float32 needs a wider band; the regularization is the same.
@@ -490,13 +491,17 @@ def solve_hierarchy(
         b_star=jnp.zeros((M,), dtype),
         pinned=jnp.zeros((M,), bool),
     )
-    carry, out0 = level(carry, (level_rows[0], reg_arr[0], p.level_bad[0]), warm=False)
-    outs = jax.tree_util.tree_map(lambda a: a[None], out0)
-    if K > 1:
-        carry, rest = jax.lax.scan(
-            lambda c, xs: level(c, xs, warm=stack.warm_start), carry, (level_rows[1:], reg_arr[1:], p.level_bad[1:])
-        )
-        outs = jax.tree_util.tree_map(lambda a, r: jnp.concatenate([a, r]), outs, rest)
+    xs = (level_rows, reg_arr, p.level_bad)
+    if stack.warm_start and K > 1:
+        # Level 0 has no solution to start from: solved cold outside the scan, levels 1.. warm in it
+        # (two compiled solvers).
+        carry, out0 = level(carry, jax.tree_util.tree_map(lambda a: a[0], xs), warm=False)
+        carry, rest = jax.lax.scan(lambda c, x: level(c, x, warm=True), carry,
+                                   jax.tree_util.tree_map(lambda a: a[1:], xs))
+        outs = jax.tree_util.tree_map(lambda a, r: jnp.concatenate([a[None], r]), out0, rest)
+    else:
+        # Every level cold: one scan over all K, so one compiled solver (half the compile time).
+        carry, outs = jax.lax.scan(lambda c, x: level(c, x, warm=False), carry, xs)
     return _finish(stack, layout, terms, rterms, D * carry.sol.x, J, p.row_level, p.sizes, outs)
 
 
