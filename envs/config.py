@@ -80,7 +80,8 @@ class RewardConfig:
       torque         −mean((τ / τ_max)²)
       action_rate    −mean((a − a_prev)²)
       qp_failure     −1 when any level of the QP cascade did not solve (0 for joint-PD)
-      termination    −1 on the step the robot falls (or the physics turns non-finite)
+      termination    −1 on the step the robot falls (or the physics turns non-finite or blows up:
+                     a velocity above `envs.core.QVEL_BLOWUP`; then it is the only term)
     """
 
     alive: float = 1.0
