@@ -103,8 +103,11 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
 
     main(["--env", "wbqp/HumanoidBalancePD-v0", "--num-envs", "2", "--rollout-length", "4", "--epochs", "1",
           "--minibatches", "1", "--iterations", "3", "--episode-length", "6", "--checkpoint-every", "0",
-          "--push-impulse", "5", "10", "--log-std-init", "-1.5", "--out", str(tmp_path)])
+          "--push-impulse", "5", "10", "--log-std-init", "-1.5", "--snapshot-every", "2", "--out", str(tmp_path)])
     summary = json.loads((tmp_path / "summary.json").read_text())
+    assert [p.name for p in sorted((tmp_path / "snapshots").iterdir())] == ["it0002.pkl"]  # of iterations 0, 1, 2
+    snap, snap_meta = load_params(tmp_path / "snapshots" / "it0002.pkl")
+    assert snap_meta["iteration"] == 2 and snap_meta["total_env_steps"] == 3 * 2 * 4
     assert summary["iterations"] == 3 and summary["env_steps"] == 3 * 2 * 4
     assert summary["config"]["log_std_init"] == -1.5
     assert summary["push"]["impulse"] == [5.0, 10.0]
@@ -255,3 +258,81 @@ def test_curves_plot_resumed_runs_and_reject_empty_files(tmp_path):
     (tmp_path / "empty.jsonl").write_text("")
     with pytest.raises(ValueError, match="no metrics rows"):
         load_metrics(tmp_path / "empty.jsonl")
+
+
+def _falling_sweep(monkeypatch):
+    """The evaluation protocol on the joint-PD env in a few steps, with a tilt limit so small that the
+    harder pushes count as falls: both outcomes occur among 4 episodes."""
+    import train.evaluate as ev
+
+    plain = ev.sweep_config
+    monkeypatch.setattr(ev, "sweep_config", lambda cfg: dataclasses.replace(plain(cfg), fall_tilt=0.02))
+    return ev.EvalConfig(env_id="wbqp/HumanoidBalancePD-v0", episodes=4, episode_length=20, push_time=0.02,
+                         impulse_max=40.0, bins=2)
+
+
+def _random_policy(path, env) -> None:
+    """A pure-JAX PPO checkpoint whose mean actions are far from zero (scaled-up last layer)."""
+    from train.jax_ppo import JaxPPOConfig, ObsStats, init_params, save_params, with_obs_norm
+
+    params = init_params(jax.random.PRNGKey(3), env.obs_size, env.action_size, JaxPPOConfig(hidden=(8,)))
+    params["pi"][-1]["W"] = params["pi"][-1]["W"] * 100.0
+    stats = ObsStats.create(env.obs_size).update(jax.random.normal(jax.random.PRNGKey(4), (16, env.obs_size)))
+    save_params(with_obs_norm(params, stats), path, {"env_id": "wbqp/HumanoidBalancePD-v0"})
+
+
+@pytest.mark.timeout(1800)
+def test_device_sweep_equals_the_host_sweep_lane_by_lane(tmp_path, monkeypatch):
+    import train.evaluate as ev
+
+    cfg = _falling_sweep(monkeypatch)
+    env = ev.envs.compiled(ev.sweep_config(cfg)).env
+    _random_policy(tmp_path / "pi.pkl", env)
+    params = ev.load_params(str(tmp_path / "pi.pkl"))
+    for scripted in (True, False):
+        policy = ev.load_policy("scripted" if scripted else str(tmp_path / "pi.pkl"), env.action_size)
+        host = ev.run_episodes(cfg, policy)
+        dev = ev.run_episodes_on_device(cfg, None if scripted else params, scripted=scripted, record_lane0=True)
+        assert dev["seed"] == host["seed"] == [1000, 1001, 1002, 1003]
+        assert dev["success"] == host["success"] and dev["length"] == host["length"], (scripted, dev, host)
+        np.testing.assert_allclose(dev["impulse"], host["impulse"], rtol=1e-6)
+        np.testing.assert_allclose(dev["return"], host["return"], rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(dev["qp_failure_rate"], host["qp_failure_rate"])
+        assert len(dev["lane0_qpos"]) == dev["length"][0] + 1  # the reset pose, then every step of lane 0
+        assert 0 < sum(host["success"]) < 4, host  # both outcomes occur: the comparison above can fail
+    with pytest.raises(ValueError, match="needs params"):
+        ev.run_episodes_on_device(cfg, None)
+    with pytest.raises(ValueError, match="--engine host"):
+        ev.device_engine("device", ["scripted", "model.zip"])
+    assert ev.device_engine("auto", ["scripted", "a.pkl"]) and not ev.device_engine("auto", ["model.zip"])
+
+
+@pytest.mark.timeout(1800)
+def test_select_picks_on_selection_seeds_and_reports_on_held_out_ones(tmp_path, monkeypatch):
+    import train.evaluate as ev
+    from train.select import best_index, main
+
+    cfg = _falling_sweep(monkeypatch)
+    env = ev.envs.compiled(ev.sweep_config(cfg)).env
+    snaps = tmp_path / "snapshots"
+    snaps.mkdir()
+    _random_policy(snaps / "it0008.pkl", env)
+    _random_policy(snaps / "it0016.pkl", env)
+    args = ["--snapshots", str(snaps), "--env", cfg.env_id, "--episodes", "4", "--episode-length", "20",
+            "--push-time", "0.02", "--impulse-max", "40", "--bins", "2"]
+    with pytest.raises(ValueError, match="overlap"):
+        main(args + ["--select-seed", "1002", "--out", str(tmp_path / "x")])
+    with pytest.raises(ValueError, match="no it"):
+        main(["--snapshots", str(tmp_path), "--out", str(tmp_path / "x")])
+    main(args + ["--out", str(tmp_path / "sel")])
+    report = json.loads((tmp_path / "sel" / "select.json").read_text())
+    assert set(report["selection"]) == {"scripted", "it0008", "it0016"}
+    assert report["best"] == "it0008"  # equal policies score equally: the earlier one wins
+    held = report["held_out"]
+    assert held["scripted"]["episodes"]["seed"] == [1000, 1001, 1002, 1003]  # the report's seeds, not the selection's
+    same = ev.run_episodes_on_device(cfg, None, scripted=True)  # the held-out scripted sweep is the plain one
+    assert held["scripted"]["episodes"]["success"] == same["success"]
+    p = report["paired_best_vs_scripted"]
+    assert p["episodes"] == 4 and p["only_policy"] + p["only_baseline"] <= 4
+    assert (tmp_path / "sel" / "push_success.png").stat().st_size > 0
+    assert best_index([0.2, 0.5, 0.5, 0.1]) == 1

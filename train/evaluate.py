@@ -10,6 +10,12 @@ has not fallen after `--episode-length` policy steps. Success rates are binned b
 `scripted` means the zero action: over the QP layer that is exactly the closed-loop controller's
 scripted standing targets; over joint PD, the standing pose.
 
+Two engines give the same episodes and records (tested lane by lane): `device` runs each policy's whole
+sweep as one jitted program (`run_episodes_on_device`: reset, `lax.scan` of the env step, the bookkeeping;
+one transfer at the end) and takes `scripted` and pure-JAX `.pkl` policies; `host` steps the batch once per
+tick with the policy on the host (`run_episodes`) and takes any policy, SB3 `.zip` included. `--engine auto`
+(the default) picks `device` when every policy allows it.
+
 Writes `eval.json` (per-policy metrics, the per-episode table and, under `paired_vs_first`, each baseline
 against `--model` on the same episodes: discordant pairs and the exact McNemar p-value), `push_success.png`, and with
 `--video` an MP4 of lane 0 under the first policy.
@@ -19,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import math
 import os
@@ -63,6 +70,23 @@ def one_push_config(base: envs.EnvConfig, impulse: tuple[float, float], push_tim
 def sweep_config(cfg: EvalConfig) -> envs.EnvConfig:
     return one_push_config(env_config(cfg.env_id), (0.0, cfg.impulse_max), cfg.push_time, cfg.episode_length,
                            cfg.push_duration)
+
+
+def device_engine(engine: str, specs: Sequence[str]) -> bool:
+    """Whether `main` runs the sweeps on the device (`--engine`): only scripted and pure-JAX `.pkl`
+    policies can, an SB3 `.zip` runs its policy on the host."""
+    can = all(s == "scripted" or s.endswith(".pkl") for s in specs)
+    if engine == "device" and not can:
+        raise ValueError(f"--engine device runs only 'scripted' and pure-JAX .pkl policies, got {list(specs)}; "
+                         "use --engine host for SB3 .zip models")
+    return engine == "device" or (engine == "auto" and can)
+
+
+def load_params(spec: str) -> dict:
+    """The policy params of a pure-JAX PPO checkpoint (`train.jax_ppo.save_params`)."""
+    from train.jax_ppo import load_params as load
+
+    return load(spec)[0]
 
 
 def load_policy(spec: str, action_size: int) -> Policy:
@@ -129,6 +153,102 @@ def run_episodes(cfg: EvalConfig, policy: Policy, *, record_lane0: bool = False,
         "qp_failure_rate": (qp_fail / np.maximum(length, 1)).tolist(),
         "lane0_qpos": [q.tolist() for q in frames_qpos],
         "policy_dt": runner.env.policy_dt,
+    }
+
+
+def _dummy_params(obs_size: int, action_size: int) -> dict:
+    """A minimal policy pytree: the structure the device program takes when only `scripted` runs."""
+    import jax
+
+    from train.jax_ppo import JaxPPOConfig, init_params
+
+    return init_params(jax.random.PRNGKey(0), obs_size, action_size, JaxPPOConfig(hidden=(1,)))
+
+
+@functools.lru_cache(maxsize=4)
+def _device_program(config: envs.EnvConfig, episode_length: int):
+    """One jitted program: reset every lane, run `episode_length` policy steps (lax.scan, no autoreset), and
+    keep `run_episodes`' per-lane bookkeeping on the device. Its arguments are the policy's params (any
+    pytree `train.jax_ppo.policy_mean` takes), `use_policy` (0: the zero action, `scripted`) and the keys."""
+    import jax
+    import jax.numpy as jnp
+
+    from train.jax_ppo import policy_mean
+
+    env = envs.compiled(config).env
+
+    def program(params, use_policy, keys):
+        states = jax.vmap(env.reset)(keys)
+        n = keys.shape[0]
+        dt = states.reward.dtype
+
+        def act(obs):
+            # the host path's policies see the float32 observation of the packed transfer: so does this one
+            a = jnp.clip(policy_mean(params, obs.astype(jnp.float32)), -1.0, 1.0)
+            return jnp.where(use_policy, a, 0.0).astype(obs.dtype)
+
+        def one(carry, _):
+            states, finished, success, impulse, ret, length, qp_fail = carry
+            new = jax.vmap(env.step)(states, act(states.obs))
+            live = ~finished
+            ret = ret + jnp.where(live, new.reward, 0.0)
+            length = length + live
+            qp_fail = qp_fail + jnp.where(live, new.info["qp_failed"], 0.0)
+            impulse = jnp.where(live, new.info["push_impulse"], impulse)
+            terminated, truncated = new.terminated > 0.5, new.truncation > 0.5
+            done = (terminated | truncated) & live
+            success = jnp.where(done, truncated & ~terminated, success)
+            carry = (new, finished | done, success, impulse, ret, length, qp_fail)
+            return carry, new.data.qpos[0]
+
+        zeros = jnp.zeros(n, dt)
+        carry = (states, jnp.zeros(n, bool), jnp.zeros(n, bool), zeros, zeros, jnp.zeros(n, jnp.int32), zeros)
+        (_, _, success, impulse, ret, length, qp_fail), qpos0 = jax.lax.scan(
+            one, carry, None, length=episode_length)
+        return {"success": success, "impulse": impulse, "return": ret, "length": length, "qp_fail": qp_fail,
+                "qpos0": jnp.concatenate([states.data.qpos[:1], qpos0])}
+
+    return jax.jit(program)
+
+
+def run_episodes_on_device(cfg: EvalConfig, params: dict | None, *, scripted: bool = False,
+                           record_lane0: bool = False, seeds: Sequence[int] | None = None) -> dict:
+    """`run_episodes` for pure-JAX PPO params (`scripted=True`: the zero action; `params` then only gives the
+    program's argument structure and may be None) with the whole sweep on the device: one jitted program
+    (reset, the episodes, the bookkeeping) and one transfer at the end, no host round trip per step.
+
+    Same episodes (seeds `cfg.seed + i`), same protocol and the same per-episode record as `run_episodes`
+    (tested lane by lane), so the two paths can be mixed in one paired comparison."""
+    import jax
+    import jax.numpy as jnp
+
+    from envs.batched import lane_keys
+
+    seeds = [cfg.seed + i for i in range(cfg.episodes)] if seeds is None else [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("no episodes to run: pass episodes >= 1 or a non-empty seeds list")
+    config = sweep_config(cfg)
+    core = envs.compiled(config).env
+    if params is None:
+        if not scripted:
+            raise ValueError("run_episodes_on_device needs params unless scripted=True")
+        params = _dummy_params(core.obs_size, core.action_size)
+    if params["log_std"].shape != (core.action_size,):
+        raise ValueError(f"policy has {params['log_std'].shape} actions, env has {core.action_size}")
+    out = jax.device_get(_device_program(config, cfg.episode_length)(
+        params, jnp.asarray(not scripted), lane_keys(seeds)))
+    length = np.asarray(out["length"])
+    # lane 0's poses from the reset to its episode's last step
+    frames = int(length[0]) + 1
+    return {
+        "seed": seeds,
+        "impulse": np.asarray(out["impulse"], float).tolist(),
+        "success": np.asarray(out["success"], bool).tolist(),
+        "return": np.asarray(out["return"], float).tolist(),
+        "length": length.astype(int).tolist(),
+        "qp_failure_rate": (np.asarray(out["qp_fail"], float) / np.maximum(length, 1)).tolist(),
+        "lane0_qpos": np.asarray(out["qpos0"][:frames]).tolist() if record_lane0 else [],
+        "policy_dt": core.policy_dt,
     }
 
 
@@ -216,6 +336,10 @@ def main(argv: list[str] | None = None) -> None:
                          "evaluation's discordant ones, rerun with a longer --episode-length)")
     ap.add_argument("--out", required=True, help="output folder")
     ap.add_argument("--video", action="store_true", help="write an MP4 of lane 0 under --model")
+    ap.add_argument("--engine", choices=("auto", "host", "device"), default="auto",
+                    help="device: each policy's sweep is one jitted program on the device (scripted and .pkl "
+                         "policies only); host: one batched step per tick, the policy on the host (any "
+                         "policy); auto: device when every policy allows it")
     ap.add_argument("--float32", action="store_true")
     a = ap.parse_args(argv)
     configure_jax(float32=a.float32)
@@ -226,11 +350,19 @@ def main(argv: list[str] | None = None) -> None:
     core = envs.compiled(sweep_config(cfg)).env
     report: dict = {"config": dataclasses.asdict(cfg), "hardware": hardware(), "policies": {}}
     summaries = {}
-    for i, spec in enumerate([a.model] + a.baseline):
+    specs = [a.model] + a.baseline
+    on_device = device_engine(a.engine, specs)
+    template = next((load_params(s) for s in specs if s.endswith(".pkl")), None) if on_device else None
+    for i, spec in enumerate(specs):
         name = "scripted" if spec == "scripted" else f"{Path(spec).parent.name}/{Path(spec).stem}"
         name = name if name not in summaries else f"{name}#{i + 1}"  # two specs of one name stay apart
-        res = run_episodes(cfg, load_policy(spec, core.action_size), record_lane0=(i == 0 and a.video),
-                           seeds=a.seeds)
+        record = i == 0 and a.video
+        if on_device:
+            scripted = spec == "scripted"
+            res = run_episodes_on_device(cfg, template if scripted else load_params(spec), scripted=scripted,
+                                         record_lane0=record, seeds=a.seeds)
+        else:
+            res = run_episodes(cfg, load_policy(spec, core.action_size), record_lane0=record, seeds=a.seeds)
         lane0 = res.pop("lane0_qpos")
         summaries[name] = summarize(res, cfg)
         report["policies"][name] = {"spec": spec, "summary": summaries[name], "episodes": res}

@@ -4,6 +4,7 @@ as the SB3 path (`envs.core.HumanoidEnv` with same-step autoreset), data-paralle
     python -m train.jax_ppo --env wbqp/HumanoidBalance-v0 --num-envs 4096 --rollout-length 16 \
         --iterations 200 --time-budget 540 --float32 --out runs/jax
     python -m train.jax_ppo ... --resume runs/jax/params.pkl --out runs/jax2     (continue that run)
+    python -m train.jax_ppo ... --snapshot-every 8 --out runs/jax      (then: python -m train.select)
 
 One iteration (`train_iteration`, one jitted program):
 
@@ -455,6 +456,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--checkpoint-every", type=float, default=60.0,
                     help="also save params.pkl and summary.json every this many seconds of training, so a "
                          "run killed at an outer time limit keeps its latest policy")
+    ap.add_argument("--snapshot-every", type=int, default=0, metavar="K",
+                    help="also keep the policy of every K-th iteration as snapshots/it{NNNN}.pkl (0: none), "
+                         "for checkpoint selection on push recovery (`python -m train.select`)")
     ap.add_argument("--no-randomize-start", dest="randomize_start", action="store_false",
                     help="start every env at step 0 (default: a random step of the first episode)")
     ap.add_argument("--resume", default=None, metavar="PARAMS_PKL",
@@ -536,6 +540,10 @@ def main(argv: list[str] | None = None) -> None:
                    steps_per_s=steps_per_iter / dt, wall_s=time.perf_counter() - t_train)
         log.write(json.dumps(row) + "\n")
         log.flush()
+        if a.snapshot_every > 0 and it % a.snapshot_every == 0:
+            (out / "snapshots").mkdir(exist_ok=True)
+            save_params(ts.policy_params(cfg), out / "snapshots" / f"it{prior['iterations'] + it:04d}.pkl",
+                        {**meta, "iteration": prior["iterations"] + it, "total_env_steps": row["total_env_steps"]})
         if time.perf_counter() - t_saved > a.checkpoint_every:
             checkpoint()
             t_saved = time.perf_counter()
