@@ -125,10 +125,11 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
     args = ["--env", "wbqp/HumanoidBalancePD-v0", "--num-envs", "2", "--rollout-length", "4", "--epochs", "1",
             "--minibatches", "1", "--iterations", "2", "--episode-length", "6", "--checkpoint-every", "0",
             "--push-impulse", "5", "10"]
-    main(args + ["--resume", str(tmp_path / "params.pkl"), "--out", str(tmp_path / "more"), "--gamma", "0.995",
-                 "--reward-scale", "0.1"])
+    # the same hyper-parameters as the first run: its program comes back from the persistent cache (a resume
+    # with other ones is the same code path; `test_jax_ppo_cli_flags_reach_the_config` checks the flags)
+    main(args + ["--resume", str(tmp_path / "params.pkl"), "--out", str(tmp_path / "more")])
     more = json.loads((tmp_path / "more" / "summary.json").read_text())
-    assert more["config"]["gamma"] == 0.995 and more["config"]["reward_scale"] == 0.1
+    assert more["resumed_from"] == str(tmp_path / "params.pkl")
     assert more["totals_including_resumed"]["env_steps"] == (3 + 2) * 2 * 4
     _, opt0, _ = load_checkpoint(tmp_path / "params.pkl")
     _, opt1, _ = load_checkpoint(tmp_path / "more" / "params.pkl")
@@ -138,6 +139,20 @@ def test_jax_ppo_cli_checkpoints_and_summarizes(tmp_path):
     with pytest.raises(ValueError, match="trained on"):
         main(["--env", "wbqp/HumanoidBalance-v0", "--iterations", "1", "--resume", str(tmp_path / "params.pkl"),
               "--out", str(tmp_path / "bad")])
+
+
+def test_jax_ppo_cli_flags_reach_the_config():
+    from train.jax_ppo import config_from_args, parser
+
+    a = parser().parse_args(["--out", "x", "--gamma", "0.995", "--reward-scale", "0.1", "--gae-lambda", "0.97",
+                             "--learning-rate", "5e-4", "--rollout-length", "32", "--minibatches", "16",
+                             "--log-std-init", "-1.5", "--no-normalize-obs", "--snapshot-every", "4"])
+    cfg = config_from_args(a)
+    assert (cfg.gamma, cfg.reward_scale, cfg.gae_lambda, cfg.learning_rate) == (0.995, 0.1, 0.97, 5e-4)
+    assert (cfg.rollout_length, cfg.minibatches, cfg.log_std_init) == (32, 16, -1.5)
+    assert not cfg.normalize_observations and a.snapshot_every == 4
+    with pytest.raises(ValueError, match="reward_scale"):
+        config_from_args(parser().parse_args(["--out", "x", "--reward-scale", "0"]))
 
 
 def test_jax_ppo_config_rejects_bad_values():

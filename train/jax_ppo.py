@@ -428,7 +428,8 @@ def resume_state(ts: TrainState, path: str | Path, env_id: str) -> tuple[TrainSt
     return ts.replace(params=cast(params, ts.params), opt=cast(opt, ts.opt), obs_stats=stats), meta
 
 
-def main(argv: list[str] | None = None) -> None:
+def parser() -> argparse.ArgumentParser:
+    """The CLI's flags (`main`); `config_from_args` turns the parsed ones into a `JaxPPOConfig`."""
     d = JaxPPOConfig()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--env", default="wbqp/HumanoidBalance-v0")
@@ -466,7 +467,19 @@ def main(argv: list[str] | None = None) -> None:
                          "start afresh); env steps and wall-clock count on from its summary")
     ap.add_argument("--float32", action="store_true")
     ap.add_argument("--out", required=True, help="output folder")
-    a = ap.parse_args(argv)
+    return ap
+
+
+def config_from_args(a: argparse.Namespace) -> JaxPPOConfig:
+    return JaxPPOConfig(num_envs=a.num_envs, rollout_length=a.rollout_length, epochs=a.epochs,
+                        minibatches=a.minibatches, learning_rate=a.learning_rate, gamma=a.gamma,
+                        gae_lambda=a.gae_lambda, ent_coef=a.ent_coef, reward_scale=a.reward_scale,
+                        log_std_init=a.log_std_init,
+                        normalize_observations=a.normalize_observations, randomize_start=a.randomize_start)
+
+
+def main(argv: list[str] | None = None) -> None:
+    a = parser().parse_args(argv)
 
     from train._runtime import configure_jax
 
@@ -477,11 +490,7 @@ def main(argv: list[str] | None = None) -> None:
     from envs.factory import make_env, replicated_robot
     from train.ppo import env_config, hardware
 
-    cfg = JaxPPOConfig(num_envs=a.num_envs, rollout_length=a.rollout_length, epochs=a.epochs,
-                       minibatches=a.minibatches, learning_rate=a.learning_rate, gamma=a.gamma,
-                       gae_lambda=a.gae_lambda, ent_coef=a.ent_coef, reward_scale=a.reward_scale,
-                       log_std_init=a.log_std_init,
-                       normalize_observations=a.normalize_observations, randomize_start=a.randomize_start)
+    cfg = config_from_args(a)
     n_dev = len(jax.devices()) if a.devices == 0 else a.devices
     mesh = Mesh(np.asarray(jax.devices()[:n_dev]), ("data",)) if n_dev > 1 else None
     ecfg = env_config(a.env, a.episode_length, **push_ranges(a))
