@@ -91,6 +91,10 @@ def main(argv: list[str] | None = None) -> None:
     print(f"selection (seeds {a.select_seed}+): scripted {scores['scripted']['success_rate']:.3f}, best {best} "
           f"{scores[best]['success_rate']:.3f}")
 
+    out = Path(a.out)
+    out.mkdir(parents=True, exist_ok=True)
+    # the selection alone first: a run cut short in the held-out sweeps keeps it
+    (out / "select.json").write_text(json.dumps({"selection": scores, "best": best}, indent=2))
     held = {}
     for name, params in ((best, policies[names.index(best)]), ("scripted", None)):
         res, summ = sweep(report_cfg, params, scripted=params is None)
@@ -100,8 +104,6 @@ def main(argv: list[str] | None = None) -> None:
               "snapshots": [str(p) for p in paths], "selection": scores, "best": best,
               "best_path": str(paths[names.index(best)]), "held_out": held, "paired_best_vs_scripted": paired,
               "hardware": hardware()}
-    out = Path(a.out)
-    out.mkdir(parents=True, exist_ok=True)
     (out / "select.json").write_text(json.dumps(report, indent=2))
     plot({n: h["summary"] for n, h in held.items()}, report_cfg, out / "push_success.png")
     print(f"held out (seeds {a.seed}+): {best} {held[best]['summary']['success_rate']:.3f} vs scripted "
