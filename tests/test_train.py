@@ -299,11 +299,12 @@ def _random_policy(path, env) -> None:
 @pytest.mark.timeout(1800)
 def test_device_sweep_equals_the_host_sweep_lane_by_lane(tmp_path, monkeypatch):
     import train.evaluate as ev
+    from train.jax_ppo import load_params
 
     cfg = _falling_sweep(monkeypatch)
     env = ev.envs.compiled(ev.sweep_config(cfg)).env
     _random_policy(tmp_path / "pi.pkl", env)
-    params = ev.load_params(str(tmp_path / "pi.pkl"))
+    params = load_params(tmp_path / "pi.pkl")[0]
     for scripted in (True, False):
         policy = ev.load_policy("scripted" if scripted else str(tmp_path / "pi.pkl"), env.action_size)
         host = ev.run_episodes(cfg, policy)

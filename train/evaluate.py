@@ -82,11 +82,10 @@ def device_engine(engine: str, specs: Sequence[str]) -> bool:
     return engine == "device" or (engine == "auto" and can)
 
 
-def load_params(spec: str) -> dict:
-    """The policy params of a pure-JAX PPO checkpoint (`train.jax_ppo.save_params`)."""
-    from train.jax_ppo import load_params as load
-
-    return load(spec)[0]
+def check_action_shape(shape: tuple, action_size: int, what: str) -> None:
+    """A policy of `shape` actions must fit the env's `action_size`; else a ValueError naming `what`."""
+    if tuple(shape) != (action_size,):
+        raise ValueError(f"{what}: policy has {tuple(shape)} actions, env has {action_size}")
 
 
 def load_policy(spec: str, action_size: int) -> Policy:
@@ -97,15 +96,21 @@ def load_policy(spec: str, action_size: int) -> Policy:
         from train.jax_ppo import deterministic_policy, load_params
 
         params, _ = load_params(spec)
-        if params["log_std"].shape != (action_size,):
-            raise ValueError(f"{spec}: policy has {params['log_std'].shape} actions, env has {action_size}")
+        check_action_shape(params["log_std"].shape, action_size, spec)
         return deterministic_policy(params)
     from stable_baselines3 import PPO
 
     model = PPO.load(spec, device="cpu")
-    if model.action_space.shape != (action_size,):
-        raise ValueError(f"{spec}: policy has {model.action_space.shape} actions, env has {action_size}")
+    check_action_shape(model.action_space.shape, action_size, spec)
     return lambda obs: np.clip(model.predict(obs, deterministic=True)[0], -1.0, 1.0).astype(np.float32)
+
+
+def episode_seeds(cfg: EvalConfig, seeds: Sequence[int] | None) -> list[int]:
+    """The episodes' seeds: `seeds`, or `cfg.seed + i` for `cfg.episodes` lanes; never empty."""
+    seeds = [cfg.seed + i for i in range(cfg.episodes)] if seeds is None else [int(s) for s in seeds]
+    if not seeds:
+        raise ValueError("no episodes to run: pass episodes >= 1 or a non-empty seeds list")
+    return seeds
 
 
 def run_episodes(cfg: EvalConfig, policy: Policy, *, record_lane0: bool = False,
@@ -115,9 +120,7 @@ def run_episodes(cfg: EvalConfig, policy: Policy, *, record_lane0: bool = False,
     failure rate."""
     from envs.batched import BatchedRunner
 
-    seeds = [cfg.seed + i for i in range(cfg.episodes)] if seeds is None else [int(s) for s in seeds]
-    if not seeds:
-        raise ValueError("no episodes to run: pass episodes >= 1 or a non-empty seeds list")
+    seeds = episode_seeds(cfg, seeds)
     runner = BatchedRunner(sweep_config(cfg), len(seeds))
     obs = runner.reset(seeds)
     n = len(seeds)
@@ -224,17 +227,14 @@ def run_episodes_on_device(cfg: EvalConfig, params: dict | None, *, scripted: bo
 
     from envs.batched import lane_keys
 
-    seeds = [cfg.seed + i for i in range(cfg.episodes)] if seeds is None else [int(s) for s in seeds]
-    if not seeds:
-        raise ValueError("no episodes to run: pass episodes >= 1 or a non-empty seeds list")
+    seeds = episode_seeds(cfg, seeds)
     config = sweep_config(cfg)
     core = envs.compiled(config).env
     if params is None:
         if not scripted:
             raise ValueError("run_episodes_on_device needs params unless scripted=True")
         params = _dummy_params(core.obs_size, core.action_size)
-    if params["log_std"].shape != (core.action_size,):
-        raise ValueError(f"policy has {params['log_std'].shape} actions, env has {core.action_size}")
+    check_action_shape(params["log_std"].shape, core.action_size, "run_episodes_on_device")
     out = jax.device_get(_device_program(config, cfg.episode_length)(
         params, jnp.asarray(not scripted), lane_keys(seeds)))
     length = np.asarray(out["length"])
@@ -352,14 +352,18 @@ def main(argv: list[str] | None = None) -> None:
     summaries = {}
     specs = [a.model] + a.baseline
     on_device = device_engine(a.engine, specs)
-    template = next((load_params(s) for s in specs if s.endswith(".pkl")), None) if on_device else None
+    if on_device:
+        from train.jax_ppo import load_params
+
+        loaded = {s: load_params(s)[0] for s in specs if s.endswith(".pkl")}
+        template = next(iter(loaded.values()), None)  # scripted runs take the policies' program
     for i, spec in enumerate(specs):
         name = "scripted" if spec == "scripted" else f"{Path(spec).parent.name}/{Path(spec).stem}"
         name = name if name not in summaries else f"{name}#{i + 1}"  # two specs of one name stay apart
         record = i == 0 and a.video
         if on_device:
             scripted = spec == "scripted"
-            res = run_episodes_on_device(cfg, template if scripted else load_params(spec), scripted=scripted,
+            res = run_episodes_on_device(cfg, template if scripted else loaded[spec], scripted=scripted,
                                          record_lane0=record, seeds=a.seeds)
         else:
             res = run_episodes(cfg, load_policy(spec, core.action_size), record_lane0=record, seeds=a.seeds)

@@ -67,13 +67,15 @@ def main(argv: list[str] | None = None) -> None:
         raise ValueError(f"the selection seeds [{a.select_seed}, {a.select_seed + a.episodes}) overlap the report's "
                          f"[{a.seed}, {a.seed + a.episodes}): choose --select-seed at least --episodes away")
     configure_jax(float32=a.float32)
-    from train.evaluate import load_params, paired_comparison, plot, run_episodes_on_device, summarize
+    from train.evaluate import paired_comparison, plot, run_episodes_on_device, summarize
+    from train.jax_ppo import load_params
     from train.ppo import hardware
 
     base = EvalConfig(env_id=a.env, episodes=a.episodes, episode_length=a.episode_length, push_time=a.push_time,
                       impulse_max=a.impulse_max, bins=a.bins)
     select_cfg, report_cfg = (dataclasses.replace(base, seed=s) for s in (a.select_seed, a.seed))
-    policies = [load_params(p) for p in paths]
+    names = [p.stem for p in paths]
+    policies = [load_params(p)[0] for p in paths]
     template = policies[0]
 
     def sweep(cfg: EvalConfig, params, scripted=False) -> tuple[dict, dict]:
@@ -82,11 +84,10 @@ def main(argv: list[str] | None = None) -> None:
         return res, summarize(res, cfg)
 
     scores = {}
-    bar = tqdm([("scripted", None)] + list(zip((p.stem for p in paths), policies)), desc="selection", unit="policy")
+    bar = tqdm([("scripted", None)] + list(zip(names, policies)), desc="selection", unit="policy")
     for name, params in bar:
         scores[name] = sweep(select_cfg, params, scripted=params is None)[1]
         bar.set_postfix(last=f"{name} {scores[name]['success_rate']:.3f}")
-    names = [p.stem for p in paths]
     best = names[best_index([scores[n]["success_rate"] for n in names])]
     print(f"selection (seeds {a.select_seed}+): scripted {scores['scripted']['success_rate']:.3f}, best {best} "
           f"{scores[best]['success_rate']:.3f}")
