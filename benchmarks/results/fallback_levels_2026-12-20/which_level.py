@@ -1,5 +1,5 @@
 """Which level of the float32 cascade fails under pushes, and when (relative to the fall)?"""
-import json, sys
+import json, os, sys
 import jax
 jax.config.update("jax_enable_x64", False)
 jax.config.update("jax_default_matmul_precision", "highest")
@@ -12,7 +12,17 @@ robot = load_humanoid()
 mags = [float(m) for m in sys.argv[1:]] or [25.0, 35.0]
 dirs = [0.0, 90.0, 180.0, 270.0]
 pushes, grid = push_grid(mags, dirs)
-r = run_behaviour("push", robot, batch=len(grid), pushes=pushes, duration=2.0)
+# CAP=50 python which_level.py 25 35: the same controller with InteriorPoint(max_iter=50); unset, the default
+# controller (float32: 20 iterations, `control.controller.default_solver`)
+ctrl = None
+if os.environ.get("CAP"):
+    from wbqp_jax.control.behaviours import BALANCE_GAINS, Balance, balance_levels
+    from wbqp_jax.control.controller import WholeBodyController
+    from wbqp_jax.qp.solvers import InteriorPoint
+
+    ctrl = WholeBodyController.create(robot, balance=Balance(), gains=BALANCE_GAINS, levels=balance_levels(robot),
+                                      solver=InteriorPoint(max_iter=int(os.environ["CAP"])))
+r = run_behaviour("push", robot, batch=len(grid), pushes=pushes, duration=2.0, ctrl=ctrl)
 info, o = r.info, r.outcome
 status = np.asarray(info.status)          # (lanes, ticks, K)
 fb = np.asarray(info.fallback)
