@@ -109,3 +109,16 @@ def test_gradient_with_respect_to_terms_is_finite(setup):
     h = 1e-6
     fd = (f(bs, t.replace(bias=t.bias + h * d)) - f(bs, t.replace(bias=t.bias - h * d))) / (2 * h)
     assert abs(float(jnp.dot(gt.bias, d) - fd)) <= 1e-4 * max(1.0, abs(float(fd)))
+
+
+def test_forward_mode_equals_reverse_mode(setup):
+    """jax.jacfwd through the whole cascade (the QP's tangent rule at every level) equals jax.jacrev."""
+    t, bs, f, g, sol = setup
+
+    def tau(com_target):
+        return sol({**bs, "com": com_target}, t).tau
+
+    fwd = jax.jit(jax.jacfwd(tau))(bs["com"])
+    rev = jax.jit(jax.jacrev(tau))(bs["com"])
+    assert float(jnp.max(jnp.abs(rev))) > 1e-3
+    np.testing.assert_allclose(fwd, rev, rtol=1e-8, atol=1e-10)

@@ -1,4 +1,4 @@
-"""Reverse-mode derivatives of solve_qp: every field vs central finite differences (float64), vmap∘grad."""
+"""Derivatives of solve_qp: every field vs central finite differences (float64), vmap∘grad, forward mode."""
 
 import jax
 import jax.numpy as jnp
@@ -117,3 +117,87 @@ def test_grad_of_failed_lane_is_zero_and_finite():
     assert int(sol.status) == Status.PRIMAL_INFEASIBLE
     g = jax.grad(lambda q: solve_qp(qp.replace(q=q)).x.sum())(jnp.asarray(qp.q))
     np.testing.assert_array_equal(np.asarray(g), 0.0)
+
+
+def _tangent(rng, qp):
+    return qp.replace(**{name: _direction(rng, name, getattr(qp, name)) for name in FIELDS})
+
+
+jvp_loss = jax.jit(lambda qp, t, w: jax.jvp(lambda p: _loss_fn()(p, w), (qp,), (t,)))
+
+
+def test_jvp_matches_central_differences_and_the_gradient():
+    # one tangent in every field at once: forward mode vs a central difference, and the dot-product
+    # identity <grad, t> = jvp(t) against the reverse mode checked field by field above
+    qp = _problem()
+    w = _weights(qp)
+    t = _tangent(np.random.default_rng(11), qp)
+    value, tangent = jvp_loss(qp, t, w)
+    np.testing.assert_allclose(value, loss(qp, w), rtol=1e-12)
+    eps = 1e-6
+
+    def moved(sign):
+        return qp.replace(**{k: getattr(qp, k) + sign * eps * getattr(t, k) for k in FIELDS})
+
+    fd = (float(loss(moved(1.0), w)) - float(loss(moved(-1.0), w))) / (2 * eps)
+    assert abs(fd - float(tangent)) <= 1e-5 * max(1.0, abs(fd)), (fd, float(tangent))
+    g = grad(qp, w)
+    dot = sum(float(np.sum(np.where(np.isfinite(getattr(qp, k)), np.asarray(getattr(g, k)) * getattr(t, k), 0.0)))
+              for k in FIELDS)
+    np.testing.assert_allclose(float(tangent), dot, rtol=1e-9, atol=1e-12)
+
+
+def test_jacfwd_equals_jacrev_at_active_bounds():
+    a = np.array([0.5, 2.0, -1.0])
+    ub = np.array([1.0, 1.0, 1.0])
+
+    def f(q, ub):
+        sol = solve_qp(QP(P=np.eye(3), q=q, ub=ub), SOLVER)
+        return jnp.concatenate([sol.x, sol.z_box])
+
+    for argnum in (0, 1):
+        fwd = jax.jit(jax.jacfwd(f, argnums=argnum))(-a, ub)
+        rev = jax.jit(jax.jacrev(f, argnums=argnum))(-a, ub)
+        np.testing.assert_allclose(fwd, rev, atol=1e-10)
+    np.testing.assert_allclose(jax.jit(jax.jacfwd(f))(-a, ub)[:3], -np.diag([1.0, 0.0, 1.0]), atol=1e-8)
+
+
+def test_vmap_of_jvp_matches_per_problem():
+    qps = [_problem(s) for s in range(3)]
+    w = _weights(qps[0])
+    rng = np.random.default_rng(12)
+    ts = [_tangent(rng, qp) for qp in qps]
+    _, batched = jax.jit(jax.vmap(lambda qp, t: jax.jvp(lambda p: _loss_fn()(p, w), (qp,), (t,))))(stack(qps), stack(ts))
+    for i, (qp, t) in enumerate(zip(qps, ts)):
+        np.testing.assert_allclose(batched[i], jvp_loss(qp, t, w)[1], rtol=1e-9, atol=1e-12)
+
+
+def test_jvp_of_failed_lane_is_zero_and_finite():
+    qp = QP(P=np.eye(2), q=np.array([0.3, 0.1]), C=np.array([[1.0, 1.0]]), l=np.array([2.0]), u=np.array([np.inf]),
+            ub=np.array([0.5, 0.5]))
+    _, dx = jax.jvp(lambda q: solve_qp(qp.replace(q=q)).x, (jnp.asarray(qp.q),), (jnp.ones(2),))
+    np.testing.assert_array_equal(np.asarray(dx), 0.0)
+
+
+def test_hessian_matches_differences_of_the_gradient():
+    # second order (forward over reverse) through a QP with one active and one inactive inequality
+    rng = np.random.default_rng(0)
+    L = rng.standard_normal((4, 4))
+    P, C = L @ L.T + np.eye(4), rng.standard_normal((2, 4))
+    l, u = np.array([0.5, -np.inf]), np.array([np.inf, 0.2])
+    q = rng.standard_normal(4)
+
+    def solution(q):
+        return solve_qp(QP(P=P, q=q, C=C, l=l, u=u), SOLVER)
+
+    sol = solution(q)
+    assert abs(float(sol.z[0])) > 1e-3 and abs(float(sol.z[1])) < 1e-9, "one row active, one inactive"
+
+    def f(q):
+        return jnp.sum(jnp.sin(solution(q).x))
+
+    H = jax.jit(jax.hessian(f))(q)
+    g, eps = jax.jit(jax.grad(f)), 1e-5
+    H_fd = np.stack([(g(q + eps * e) - g(q - eps * e)) / (2 * eps) for e in np.eye(4)])
+    np.testing.assert_allclose(H, H_fd, atol=1e-7)
+    np.testing.assert_allclose(H, H.T, atol=1e-9)

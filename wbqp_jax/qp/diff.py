@@ -1,4 +1,4 @@
-"""Reverse-mode differentiation of the QP solution map by the implicit function theorem.
+"""Differentiation of the QP solution map by the implicit function theorem, in both modes.
 
 At a solution with one-sided groups c_k(x) = J_k x − h_k = s_k ≥ 0 and duals z_k ≥ 0, the KKT system
 
@@ -20,10 +20,17 @@ cancelling difference) and takes one LU factor of the Ruiz-equilibrated (n + m_e
 system with a ±ε quasi-definite shift (safe for redundant equalities and singular K), reused for
 `refine` steps of iterative refinement towards ε = 0. The forward solver's factor is of the
 *regularized* step matrix at the penultimate iterate, so it is not reused here. Lanes whose status is
-not SOLVED or MAX_ITER get zero gradients (their "solution" is not a solution); every gradient is finite.
+not SOLVED or MAX_ITER, or whose linearization is not finite, get zero derivatives (their "solution" is not
+a solution).
+
+The pullback is linear in the cotangents and everything else in it depends on the solution only, so
+`jax.linear_transpose` of it is the forward-mode tangent (`jvp`). `solve_qp` defines that tangent as its
+custom JVP; JAX transposes it back for reverse mode, so jvp/jacfwd and grad/vjp/jacrev share one rule.
 """
 
 from __future__ import annotations
+
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -49,8 +56,13 @@ def _weights(diff, s, z, mask, dtype):
     return mask * jnp.clip(D, 0.0, d_max)
 
 
-def vjp(diff, d: Dense, sol: Solution, s, zg, ct: Solution) -> Dense:
-    """Cotangent of the canonical problem given the cotangent `ct` of the solution."""
+def _pullback(diff, d: Dense, sol: Solution, s, zg):
+    """The vector-Jacobian product as a function of the cotangents (x̄, ȳ, z̄, z̄_box), linear in them.
+
+    Everything that depends on the solution only (weights, the factored system, the validity mask) is
+    computed here, once; the returned function is linear, so `jax.linear_transpose` turns it into the
+    Jacobian-vector product (`jvp`).
+    """
     dtype = d.q.dtype
     is64 = np.dtype(dtype) == np.float64
     bnd = kkt.bounds(d)
@@ -58,12 +70,6 @@ def vjp(diff, d: Dense, sol: Solution, s, zg, ct: Solution) -> Dense:
     Dl, Du, Dlb, Dub = kkt.split(D, d.m_in, d.n)
     Dc, Db = Dl + Du, Dlb + Dub
     x, y, z = sol.x, sol.y, sol.z
-
-    def zero_if_none(v, like):
-        return jnp.zeros_like(like) if v is None else jnp.nan_to_num(v)
-
-    xb, yb = zero_if_none(ct.x, x), zero_if_none(ct.y, y)
-    zb, zbb = zero_if_none(ct.z, z), zero_if_none(ct.z_box, sol.z_box)
 
     # Unknowns (u, v, w) with w = D_c (C u − z̄) kept explicit, so a huge D_c (active row) never
     # multiplies a cancelling difference; its row is written C u − w/D_c = z̄ when D_c ≥ 1 and
@@ -77,28 +83,66 @@ def vjp(diff, d: Dense, sol: Solution, s, zg, ct: Solution) -> Dense:
         [d.A, jnp.zeros((me, me), dtype), jnp.zeros((me, mi), dtype)],
         [Rw[:, None] * d.C, jnp.zeros((mi, me), dtype), -jnp.diag(dw)],
     ])
-    rhs = jnp.concatenate([xb + Db * zbb, yb, Rw * zb])
-    sol_vec = kkt.solve_equilibrated(M, rhs, n, refine=diff.refine, eps=1e-11 if is64 else 1e-5)
-    u, v, w = sol_vec[:n], sol_vec[n:n + me], sol_vec[n + me:]
-    # Db (u − z̄_box) from the first block row, free of the huge-Db cancellation.
-    wb = xb - mm(d.P, u) - mm(d.A.T, v) - mm(d.C.T, w)
-
-    def share(Dk, Dsum, wk):
-        return jnp.where(Dsum > 0, Dk / jnp.where(Dsum > 0, Dsum, 1.0), 0.0) * wk
-
-    grads = Dense(
-        P=-0.5 * (jnp.outer(u, x) + jnp.outer(x, u)),
-        q=-u,
-        A=-(jnp.outer(y, u) + jnp.outer(v, x)),
-        b=v,
-        C=-jnp.outer(z, u) - jnp.outer(w, x),
-        l=share(Dl, Dc, w),
-        u=share(Du, Dc, w),
-        lb=share(Dlb, Db, wb),
-        ub=share(Dub, Db, wb),
-    )
+    factor = kkt.equilibrated_factor(M, n, eps=1e-11 if is64 else 1e-5)
+    # A lane gets zero derivatives unless its solution is one (SOLVED or MAX_ITER) and every quantity
+    # of the linearization is finite: the mask depends on the solution only, never on the cotangents,
+    # which keeps the map linear.
     valid = (sol.status == Status.SOLVED) | (sol.status == Status.MAX_ITER)
-    return jax.tree_util.tree_map(lambda g: jnp.where(valid & jnp.isfinite(g), g, 0.0), grads)
+    finite = [jnp.all(jnp.isfinite(a)) for a in (x, y, z, sol.z_box, D, M)]
+    keep = valid & factor[-1] & functools.reduce(jnp.logical_and, finite)
+    zero = jnp.zeros((), dtype)
+
+    def pull(xb, yb, zb, zbb):
+        rhs = jnp.concatenate([xb + Db * zbb, yb, Rw * zb])
+        sol_vec = kkt.equilibrated_solve(factor, rhs, refine=diff.refine)
+        u, v, w = sol_vec[:n], sol_vec[n:n + me], sol_vec[n + me:]
+        # Db (u − z̄_box) from the first block row, free of the huge-Db cancellation.
+        wb = xb - mm(d.P, u) - mm(d.A.T, v) - mm(d.C.T, w)
+
+        def share(Dk, Dsum, wk):
+            return jnp.where(Dsum > 0, Dk / jnp.where(Dsum > 0, Dsum, 1.0), 0.0) * wk
+
+        grads = Dense(
+            P=-0.5 * (jnp.outer(u, x) + jnp.outer(x, u)),
+            q=-u,
+            A=-(jnp.outer(y, u) + jnp.outer(v, x)),
+            b=v,
+            C=-jnp.outer(z, u) - jnp.outer(w, x),
+            l=share(Dl, Dc, w),
+            u=share(Du, Dc, w),
+            lb=share(Dlb, Db, wb),
+            ub=share(Dub, Db, wb),
+        )
+        return jax.tree_util.tree_map(lambda g: jnp.where(keep, g, zero), grads)
+
+    return pull
 
 
-__all__ = ["Implicit", "Relaxed", "vjp"]
+def vjp(diff, d: Dense, sol: Solution, s, zg, ct: Solution) -> Dense:
+    """Cotangent of the canonical problem given the cotangent `ct` of the solution."""
+    def given(v, like):
+        return jnp.zeros_like(like) if v is None else v
+
+    return _pullback(diff, d, sol, s, zg)(
+        given(ct.x, sol.x), given(ct.y, sol.y), given(ct.z, sol.z), given(ct.z_box, sol.z_box))
+
+
+def jvp(diff, d: Dense, sol: Solution, s, zg, dd: Dense) -> Solution:
+    """Tangent of the solution given the tangent `dd` of the canonical problem: the transpose of the
+    (linear) pullback, so forward and reverse mode are one linearization. Status, iteration count and
+    residuals get zero tangents."""
+    pull = _pullback(diff, d, sol, s, zg)
+    dx, dy, dz, dzb = jax.linear_transpose(pull, sol.x, sol.y, sol.z, sol.z_box)(dd)
+
+    def float0(a):
+        return np.zeros(np.shape(a), jax.dtypes.float0)
+
+    return Solution(
+        x=dx, y=dy, z=dz, z_box=dzb,
+        status=float0(sol.status), iterations=float0(sol.iterations),
+        primal_residual=jnp.zeros_like(sol.primal_residual),
+        dual_residual=jnp.zeros_like(sol.dual_residual), gap=jnp.zeros_like(sol.gap),
+    )
+
+
+__all__ = ["Implicit", "Relaxed", "jvp", "vjp"]

@@ -554,17 +554,15 @@ def dual_infeasible(d: Dense, mask, dx, eps, Pdx=None, Adx=None, Cdx=None, itera
     return (scale > 0) & ok
 
 
-def solve_equilibrated(M, r, n_pos, refine=3, eps=1e-11, passes=6):
-    """Solve the square system M y = r robustly: Ruiz equilibration, a regularized LU, refinement.
+def equilibrated_factor(M, n_pos, eps=1e-11, passes=6):
+    """Factor the square M for `equilibrated_solve`: Ruiz equilibration and a regularized LU.
 
-    Rows and columns are scaled to unit infinity norm (Ruiz), the diagonal is shifted by +eps on the
-    first `n_pos` unknowns and −eps on the rest (quasi-definite sign pattern, which keeps LU
-    well-defined for singular systems such as redundant equalities), and `refine` steps of iterative
-    refinement against the unshifted system reuse the one LU factor.
+    Rows and columns are scaled to unit infinity norm (Ruiz), and the diagonal is shifted by +eps on
+    the first `n_pos` unknowns and −eps on the rest (quasi-definite sign pattern, which keeps LU
+    well-defined for singular systems such as redundant equalities). Returns (R, S, Ms, lu, ok) with
+    `ok` false when the factor has a zero or non-finite pivot, so that its solves are not finite.
     """
     size = M.shape[0]
-    if size == 0:
-        return r
     R = jnp.ones(size, M.dtype)
     S = jnp.ones(size, M.dtype)
     Ms = M
@@ -575,11 +573,28 @@ def solve_equilibrated(M, r, n_pos, refine=3, eps=1e-11, passes=6):
         R, S = R * rr, S * ss
     sign = jnp.concatenate([jnp.ones(n_pos, M.dtype), -jnp.ones(size - n_pos, M.dtype)])
     lu = jax.scipy.linalg.lu_factor(Ms + jnp.diag(eps * sign))
+    ok = jnp.all(jnp.isfinite(lu[0])) & jnp.all(jnp.diagonal(lu[0]) != 0)
+    return R, S, Ms, lu, ok
+
+
+def equilibrated_solve(factor, r, refine=3):
+    """Solve M y = r with a factor of `equilibrated_factor` and `refine` steps of iterative
+    refinement against the unshifted system. Linear in r (so it transposes for forward-mode AD)."""
+    R, S, Ms, lu, _ = factor
+    if Ms.shape[0] == 0:
+        return r
     rs = R * r
     ys = jax.scipy.linalg.lu_solve(lu, rs)
     for _ in range(refine):
         ys = ys + jax.scipy.linalg.lu_solve(lu, rs - mm(Ms, ys))
     return S * ys
+
+
+def solve_equilibrated(M, r, n_pos, refine=3, eps=1e-11, passes=6):
+    """Solve the square system M y = r robustly (`equilibrated_factor`, then `equilibrated_solve`)."""
+    if M.shape[0] == 0:
+        return r
+    return equilibrated_solve(equilibrated_factor(M, n_pos, eps, passes), r, refine)
 
 
 def solution_from(d: Dense, x, y, zk, status, iterations, pr: Products | None = None) -> Solution:

@@ -30,10 +30,11 @@ def solve_qp(
 
     Returns:
       A `Solution` with per-problem `status` (a `Status` code), residuals and iteration count.
-      Jittable, vmappable, and differentiable in reverse mode with respect to every array field of `qp`
-      (gradients through `x`, `y`, `z`, `z_box`; `warm_start` receives zero gradient). Reverse mode only
-      (`jax.grad`, `jax.vjp`, `jax.jacrev`): the derivative is a custom VJP, so `jax.jvp` / `jax.jacfwd`
-      raise; for a Jacobian use `jax.jacrev`.
+      Jittable, vmappable, and differentiable in forward and reverse mode (`jax.jvp`, `jax.jacfwd`,
+      `jax.grad`, `jax.vjp`, `jax.jacrev`) with respect to every array field of `qp`, by implicit
+      differentiation of the KKT conditions at the solution (derivatives of `x`, `y`, `z`, `z_box`;
+      status, iterations and residuals have zero derivative; `warm_start` receives none). A lane whose
+      status is neither SOLVED nor MAX_ITER has zero derivatives.
 
     Raises:
       ValueError: shapes are inconsistent, or a concrete (non-traced) input holds NaN, l > u, lb > ub.
@@ -69,21 +70,15 @@ def _run(solver, d: Dense, warm):
     return admm.solve(solver, d, warm)
 
 
-@functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1))
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
 def _solve(solver, diff, d: Dense, warm):
     return _run(solver, d, warm)[0]
 
 
-def _solve_fwd(solver, diff, d, warm):
+@_solve.defjvp
+def _solve_jvp(solver, diff, primals, tangents):
+    # The tangent map is linear in the problem's tangent, so JAX transposes it for reverse mode: one
+    # rule gives jvp, jacfwd, grad, vjp and jacrev. `warm` is stop-gradiented by `solve_qp`.
+    d, warm = primals
     sol, s, zg = _run(solver, d, warm)
-    return sol, (d, sol, s, zg, warm)
-
-
-def _solve_bwd(solver, diff, res, ct):
-    d, sol, s, zg, warm = res
-    d_bar = diff_mod.vjp(diff, d, sol, s, zg, ct)
-    warm_bar = None if warm is None else jax.tree_util.tree_map(jnp.zeros_like, warm)
-    return d_bar, warm_bar
-
-
-_solve.defvjp(_solve_fwd, _solve_bwd)
+    return sol, diff_mod.jvp(diff, d, sol, s, zg, tangents[0])
