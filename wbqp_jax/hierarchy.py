@@ -450,8 +450,9 @@ def solve_hierarchy(
       layout: the static `Layout`; default `Layout.from_terms(terms)` (from `terms.actuated_dofs`).
 
     Returns:
-      `HierarchySolution`. Differentiable in reverse mode with respect to every array of `terms`, `tasks`
-      and `weights`, including the paths through the pinned `b*` of higher levels.
+      `HierarchySolution`. Differentiable in forward and reverse mode (`jax.jvp`/`jacfwd`, `jax.grad`/
+      `jacrev`) with respect to every array of `terms`, `tasks` and `weights`, including the paths
+      through the pinned `b*` of higher levels.
     """
     p = _prepare(stack, terms, tasks, weights, layout)
     stack = p.stack

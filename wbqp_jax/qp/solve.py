@@ -26,7 +26,7 @@ def solve_qp(
         upper bounds ≥ 1e20 and lower bounds ≤ −1e20 (`kkt.INF_BOUND`: how QP formats spell infinity).
       solver: `InteriorPoint()` (default) or `ADMM()`; static settings, never traced.
       warm_start: a previous `Solution` of a problem of the same shape (x, y, z, z_box are used).
-      diff: how reverse-mode derivatives are taken: `Implicit()` (exact, default) or `Relaxed(mu)`.
+      diff: how derivatives are taken (both modes): `Implicit()` (exact, default) or `Relaxed(mu)`.
 
     Returns:
       A `Solution` with per-problem `status` (a `Status` code), residuals and iteration count.

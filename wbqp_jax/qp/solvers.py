@@ -201,7 +201,8 @@ class Implicit:
 
     With D = Z S⁻¹ (duals over slacks of each one-sided inequality at the returned point), the
     linearized KKT system is ``[P + JᵀDJ, Aᵀ; A, 0]``; its solution with the cotangent as right-hand
-    side gives the vector-Jacobian product for every field of the QP. At an exact solution this is the
+    side gives the vector-Jacobian product for every field of the QP (and its transpose the
+    Jacobian-vector product of forward mode). At an exact solution this is the
     active-set derivative: zero for the inactive bounds, and no information flows through an active
     bound (the gradient of x with respect to q along it vanishes).
 
