@@ -57,7 +57,8 @@ def _weights(diff, s, z, mask, dtype):
 
 
 def _pullback(diff, d: Dense, sol: Solution, s, zg):
-    """The vector-Jacobian product as a function of the cotangents (x̄, ȳ, z̄, z̄_box), linear in them.
+    """The vector-Jacobian product as a function of the cotangents (x̄, ȳ, z̄, z̄_box), linear in them
+    (the formulas of the module docstring).
 
     Everything that depends on the solution only (weights, the factored system, the validity mask) is
     computed here, once; the returned function is linear, so `jax.linear_transpose` turns it into the
@@ -118,15 +119,6 @@ def _pullback(diff, d: Dense, sol: Solution, s, zg):
     return pull
 
 
-def vjp(diff, d: Dense, sol: Solution, s, zg, ct: Solution) -> Dense:
-    """Cotangent of the canonical problem given the cotangent `ct` of the solution."""
-    def given(v, like):
-        return jnp.zeros_like(like) if v is None else v
-
-    return _pullback(diff, d, sol, s, zg)(
-        given(ct.x, sol.x), given(ct.y, sol.y), given(ct.z, sol.z), given(ct.z_box, sol.z_box))
-
-
 def jvp(diff, d: Dense, sol: Solution, s, zg, dd: Dense) -> Solution:
     """Tangent of the solution given the tangent `dd` of the canonical problem: the transpose of the
     (linear) pullback, so forward and reverse mode are one linearization. Status, iteration count and
@@ -145,4 +137,4 @@ def jvp(diff, d: Dense, sol: Solution, s, zg, dd: Dense) -> Solution:
     )
 
 
-__all__ = ["Implicit", "Relaxed", "jvp", "vjp"]
+__all__ = ["Implicit", "Relaxed", "jvp"]
