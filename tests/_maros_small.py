@@ -25,7 +25,9 @@ sizes the collection uses: CVXQP1_S, CVXQP2_S, CVXQP3_S (N = 100, from Gould's S
 its two variants, which differ only in the number of equality rows M = N/2, N/4, 3N/4) and KSIP (a
 semi-infinite program discretized on 1001 points, N = 20). Their optima agree with OPT to 8 digits (so
 the formulas are right, including the SIF rule that an index named twice in one group adds up); they
-are too large for the padded vmap batch of the small problems and are solved one at a time.
+are too large for the padded vmap batch of the small problems and are solved one at a time. `MEDIUM`
+holds the same family at the collection's next size, CVXQP1_M, CVXQP2_M, CVXQP3_M (N = 1000), whose
+dense factors are 1000 × 1000.
 
 Not included (their data are not known here exactly): DUALC1/2/5/8, LOTSCHD, QAFIRO and the larger
 problems. GOULDQP2/3 are formula problems too, but the SIF sources at hand were rescaled after the
@@ -239,6 +241,9 @@ def ksip() -> Problem:
 GENERATED = {p.name: p for p in (_cvxqp("CVXQP1_S", 100, 50, 1.1590718e+04),
                                  _cvxqp("CVXQP2_S", 100, 25, 8.1209405e+03),
                                  _cvxqp("CVXQP3_S", 100, 75, 1.1943432e+04), ksip())}
+MEDIUM = {p.name: p for p in (_cvxqp("CVXQP1_M", 1000, 500, 1.0875116e+06),
+                              _cvxqp("CVXQP2_M", 1000, 250, 8.2015543e+05),
+                              _cvxqp("CVXQP3_M", 1000, 750, 1.3628287e+06))}
 
 
 # The collection's size table (00README.QP): rows M of the constraint matrix, variables N, nonzeros NZ

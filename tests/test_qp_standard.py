@@ -18,7 +18,8 @@ with finite iterates, singly and as lanes of the same batch as the solvable ones
 
 The collection's formula-defined problems at its sizes (CVXQP1_S, CVXQP2_S, CVXQP3_S, KSIP;
 `mm.GENERATED`) get the same checks one at a time (in `test_interior_point` / `test_admm`), and a float32
-solve each.
+solve each. The same family at N = 1000 (CVXQP1_M, CVXQP2_M, CVXQP3_M; `mm.MEDIUM`) gets the interior
+point's float64 checks: dense 1000 × 1000 factors, 13–20 iterations.
 
 Known failures are marked `xfail(strict=True)` with their cause (see ADMM_FAILS), so they stay
 visible and the mark has to go when the solver is fixed.
@@ -66,11 +67,11 @@ ADMM_FAILS: dict[str, str] = {
 
 NAMES = list(mm.PROBLEMS)
 GEN_NAMES = list(mm.GENERATED)
-ALL = {**mm.PROBLEMS, **mm.GENERATED}
+ALL = {**mm.PROBLEMS, **mm.GENERATED, **mm.MEDIUM}
 
 
 def _cases(solver):
-    for name in ALL:
+    for name in {**mm.PROBLEMS, **mm.GENERATED}:
         reason = ADMM_FAILS.get(name) if solver == "admm" else None
         marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
         yield pytest.param(name, marks=marks, id=name)
@@ -196,6 +197,18 @@ def test_generated_float32(name, solver):
     assert np.asarray(sol.x).dtype == np.float32
     f = objective(p.qp, sol.x) + p.c0
     assert abs(f - p.opt) <= F32_OBJ_RTOL * max(1.0, abs(p.opt)), f"{name}: f = {f!r}, published {p.opt!r}"
+
+
+# The medium sizes: float64 interior point only (ADMM needs 4000+ iterations of 1000-square products
+# there, and float32 takes ~200 iterations: benchmarks/RESULTS.md "Standard QP test set").
+MEDIUM_SIZES = {"CVXQP1_M": (500, 1000), "CVXQP2_M": (250, 1000), "CVXQP3_M": (750, 1000)}
+
+
+@pytest.mark.parametrize("name", list(mm.MEDIUM))
+def test_medium_interior_point(name):
+    p = mm.MEDIUM[name]
+    assert mm.sizes(p.qp)[:2] == MEDIUM_SIZES[name]
+    _check_solution(name, p.qp, SOLVE["ipm"](p.qp))
 
 
 # ----------------------------------------------------------------------------------------------
