@@ -28,6 +28,7 @@ def main():
     ap.add_argument("--classes", nargs="+", default=list(CLASSES), choices=list(CLASSES))
     ap.add_argument("--dtype", nargs="+", default=["float64", "float32"], choices=["float64", "float32"])
     ap.add_argument("--problems", type=int, default=6)
+    ap.add_argument("--delta-min", type=float, default=None, help="InteriorPoint.delta_min (default: dtype's)")
     ap.add_argument("--out", default=None, help="output prefix: PREFIX.json and PREFIX.md")
     a = ap.parse_args()
 
@@ -38,7 +39,7 @@ def main():
 
     from wbqp_jax import ADMM, InteriorPoint, solve_qp
 
-    solver = InteriorPoint() if a.solver == "ipm" else ADMM()
+    solver = InteriorPoint(delta_min=a.delta_min) if a.solver == "ipm" else ADMM()
     solve = jax.jit(lambda qp: solve_qp(qp, solver))
     lines = [f"# {solver}, {a.problems} problems per class",
              "| class | n | dtype | iterations mean / max | status ≠ Clarabel | max rel. objective error |",

@@ -10,6 +10,7 @@ error of the SOLVED lanes against Clarabel's (float64, 1e-10).
     python benchmarks/qp_robustness.py --dtype float64 float32 --problems 12
     python benchmarks/qp_robustness.py --cost-ratio inf      # the cost scaled by P alone
     python benchmarks/qp_robustness.py --inf-as 1e20         # infinite bounds written as ±1e20
+    python benchmarks/qp_robustness.py --dtype float32 --delta-min 1e-5   # another floor of δ
 """
 
 from __future__ import annotations
@@ -119,6 +120,7 @@ def main():
     ap.add_argument("--problems", type=int, default=12, help="problems per family")
     ap.add_argument("--solver", choices=["ipm", "admm"], default="ipm", help="InteriorPoint() or ADMM()")
     ap.add_argument("--cost-ratio", type=float, default=None, help="InteriorPoint.cost_ratio (default: dtype's)")
+    ap.add_argument("--delta-min", type=float, default=None, help="InteriorPoint.delta_min (default: dtype's)")
     ap.add_argument("--inf-as", type=float, default=None,
                     help="write every infinite bound as ±this number (how QP formats spell infinity)")
     ap.add_argument("--out", default=None, help="write the table as JSON here")
@@ -131,7 +133,7 @@ def main():
 
     from wbqp_jax import ADMM, QP, InteriorPoint, solve_qp
 
-    solver = InteriorPoint(cost_ratio=a.cost_ratio) if a.solver == "ipm" else ADMM()
+    solver = InteriorPoint(cost_ratio=a.cost_ratio, delta_min=a.delta_min) if a.solver == "ipm" else ADMM()
     solve = jax.jit(lambda qp: solve_qp(qp, solver))
     rows = []
     print(f"# {solver}, {a.problems} problems per family, shape n={N}, m_eq={M_EQ}, m_in={M_IN}"
@@ -157,7 +159,7 @@ def main():
     if a.out:
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)
         cr = a.cost_ratio if a.cost_ratio is None or math.isfinite(a.cost_ratio) else "inf"
-        Path(a.out).write_text(json.dumps(dict(cost_ratio=cr, inf_as=a.inf_as, problems=a.problems, rows=rows), indent=1))
+        Path(a.out).write_text(json.dumps(dict(cost_ratio=cr, delta_min=a.delta_min, inf_as=a.inf_as, problems=a.problems, rows=rows), indent=1))
 
 
 if __name__ == "__main__":

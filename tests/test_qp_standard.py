@@ -19,7 +19,7 @@ with finite iterates, singly and as lanes of the same batch as the solvable ones
 The collection's formula-defined problems at its sizes (CVXQP1_S, CVXQP2_S, CVXQP3_S, KSIP;
 `mm.GENERATED`) get the same checks one at a time (in `test_interior_point` / `test_admm`), and a float32
 solve each. The same family at N = 1000 (CVXQP1_M, CVXQP2_M, CVXQP3_M; `mm.MEDIUM`) gets the interior
-point's float64 checks: dense 1000 × 1000 factors, 13–20 iterations.
+point's float64 checks (dense 1000 × 1000 factors, 13–20 iterations) and a float32 solve of the first two.
 
 Known failures are marked `xfail(strict=True)` with their cause (see ADMM_FAILS), so they stay
 visible and the mark has to go when the solver is fixed.
@@ -209,6 +209,26 @@ def test_medium_interior_point(name):
     p = mm.MEDIUM[name]
     assert mm.sizes(p.qp)[:2] == MEDIUM_SIZES[name]
     _check_solution(name, p.qp, SOLVE["ipm"](p.qp))
+
+
+# CVXQP3_M is left out of float32: its x is right (objective 3e-7 off) within 45 iterations, but its dual
+# residual sits at float32's rounding floor of ‖P x‖ (entries to 9·10³, 1000 terms a row), 0.2–0.7
+# against a tolerance of ≈ 1; whether it lands below depends on rounding order: SOLVED at 45 iterations
+# with XLA's default optimization, MAX_ITER (at 300 too) at the suite's level 0.
+MEDIUM_F32 = ["CVXQP1_M", "CVXQP2_M"]
+
+
+@pytest.mark.parametrize("name", MEDIUM_F32)
+def test_medium_float32(name):
+    """Float32 defaults at N = 1000: SOLVED within the default cap, objective near the published one.
+    With the former float32 δ floor of 1e-3, CVXQP1_M ended MAX_ITER at 100 iterations (solved at 207:
+    the proximal step's linear rate; `interior_point.FLOAT32_DELTA_MIN_SCHUR`)."""
+    p = mm.MEDIUM[name]
+    sol = SOLVE["ipm"](jax.tree_util.tree_map(lambda v: np.asarray(v, np.float32), p.qp))
+    assert int(sol.status) == Status.SOLVED, f"{name}: {Status(int(sol.status)).name} after {int(sol.iterations)}"
+    assert np.asarray(sol.x).dtype == np.float32
+    f = objective(p.qp, sol.x) + p.c0
+    assert abs(f - p.opt) <= F32_OBJ_RTOL * abs(p.opt), f"{name}: f = {f!r}, published {p.opt!r}"
 
 
 # ----------------------------------------------------------------------------------------------

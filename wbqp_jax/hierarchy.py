@@ -204,7 +204,8 @@ class Stack:
         never singular; on 3 × 64 benchmark states in float32 the augmentation changed no lane's status
         and moved level 1's mean iterations by −0.1 to +0.6).
         float32: pin_tol 1e-2, the same reg 1e-5 / reg_final 1e-4, and `InteriorPoint.delta_min` 1e-5
-        unless set. Why (H100 and CPU runs, benchmarks/RESULTS.md): with the solver's generic float32 floor
+        unless set (since 2026-12-20 also the solver's own float32 default in the Schur form; set here
+        for either form). Why (H100 and CPU runs, benchmarks/RESULTS.md): with the former float32 floor
         δ_min = 1e-3 the pinned lower levels of the humanoid's 4-level stack stalled at MAX_ITER in 42 % of
         float32 lanes (complementarity stuck: the δ-regularized step cannot drive the slacks of active pins
         to zero); the level QPs here are row- and variable-scaled, so δ_min = 1e-5 is safe. The

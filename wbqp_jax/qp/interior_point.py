@@ -123,11 +123,25 @@ stalled at MAX_ITER (Newton directions off, the gap stuck near 1e-3), with 1e-6 
 6-12 iterations (benchmarks/RESULTS.md, 2026-12-17 evening)."""
 
 
+FLOAT32_DELTA_MIN_NORMAL = 1e-3
+"""Float32 floor of δ in the normal form, whose factor holds AᵀA/δ next to P: below ~1e-3 that term
+swamps P's small directions in float32."""
+FLOAT32_DELTA_MIN_SCHUR = 1e-5
+"""Float32 floor of δ in the Schur form (the float32 default), which never adds AᵀA/δ to P (S = A K_p⁻¹ Aᵀ
++ δI is factored apart). The proximal method converges only linearly, at rate ≈ δ/(δ + σ), along
+directions of curvature σ ~ δ: at 1e-3 the Maros–Meszaros CVXQP1_M (N = 1000) in float32 ended MAX_ITER at
+100 iterations (solved at 212), at 1e-5 it solves in 9; on the robustness sweep every status stays right,
+the infeasible families reach their certificates in 5–6 iterations instead of 9–10, and the largest
+objective errors fall (big_q 5.4e-3 → 2.1e-4; benchmarks/RESULTS.md "Float32 δ floor"). The stack's
+levels have used 1e-5 in float32 since 2026-12-16 (`Stack.resolve`)."""
+
+
 def _params(cfg: InteriorPoint, dtype) -> _Params:
     is64 = np.dtype(dtype) == np.float64
     tol, rtol = _default_tol(dtype, cfg.tol, cfg.rtol)
-    delta_min = cfg.delta_min if cfg.delta_min is not None else (1e-8 if is64 else 1e-3)
     schur = (cfg.kkt == "schur") if cfg.kkt is not None else not is64
+    delta_min = cfg.delta_min if cfg.delta_min is not None else (
+        1e-8 if is64 else (FLOAT32_DELTA_MIN_SCHUR if schur else FLOAT32_DELTA_MIN_NORMAL))
     # float32's normal form holds AᵀA/δ (δ ≥ 1e-3) next to P: a cost scaled below P's size loses
     # P's small directions there (every full WBC level of tests/test_qp_float32.py at MAX_ITER)
     cost_ratio = 100.0 if is64 else (10.0 if schur else math.inf)

@@ -65,8 +65,10 @@ class InteriorPoint:
       rho_init, delta_init: initial proximal weights; each shrinks by (1 − α) per step down to
         `rho_min`, `delta_min`.
       rho_min, delta_min: floors of the proximal weights. None → 1e-8 / 1e-8 in float64 and
-        1e-6 / 1e-3 in float32: the step matrix holds AᵀA/δ and Jᵀ W⁻¹ J (W⁻¹ ≤ 1/δ) next to P + ρI,
-        and its Cholesky factor must stay accurate in the working precision. Float64 lowers δ's floor
+        1e-6 / 1e-5 in float32 (1e-6 / 1e-3 with `kkt="normal"`, whose step matrix holds AᵀA/δ next to
+        P + ρI: its float32 Cholesky factor loses P's small directions below that; the Schur form
+        factors the equality block apart, and the proximal step converges only linearly, at rate
+        ≈ δ/(δ + σ), along directions of curvature σ ~ δ, so its floor is lower). Float64 lowers δ's floor
         to 1e-12 once the primal residual has stalled for 3 iterations with δ at `delta_min` (it falls
         by less than 10 % each, or by less than half on a full step before convergence): the proximal
         step moves each dual by about r_p/δ per iteration, too little when the optimal duals are
