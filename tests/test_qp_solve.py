@@ -384,6 +384,8 @@ def test_validation_messages():
         solve_qp(QP(P=P, A=np.ones((2, 3)), b=np.ones(3)))
     with pytest.raises(ValueError, match="batch axis"):
         solve_qp(QP(P=np.stack([P, P]), q=np.stack([q, q])))
+    with pytest.raises(ValueError, match=r"jnp.full\(size, 0.0\)"):
+        solve_qp(QP(P=P, lb=0.0))
     with pytest.raises(ValueError, match="lower bounds must not exceed"):
         solve_qp(QP(P=P, lb=np.ones(3), ub=np.zeros(3)))
     with pytest.raises(ValueError, match=r"QP.l\[1\]"):

@@ -113,6 +113,9 @@ def canonicalize(qp: QP) -> Dense:
             value = np.asarray(value)
         if value.ndim != _NDIM[name]:
             hint = " (a leading batch axis is not part of the QP: batch with jax.vmap)" if value.ndim == _NDIM[name] + 1 else ""
+            if value.ndim == 0 and _NDIM[name] == 1:
+                v = repr(np.asarray(value).item()) if _is_concrete(value) else "value"
+                hint = f" (one value for every entry: jnp.full(size, {v}), size that of its block)"
             raise ValueError(f"QP.{name} must have {_NDIM[name]} dimensions, got shape {tuple(value.shape)}{hint}.")
         given[name] = value
 
