@@ -211,10 +211,11 @@ def test_medium_interior_point(name):
     _check_solution(name, p.qp, SOLVE["ipm"](p.qp))
 
 
-# CVXQP3_M is left out of float32: its x is right (objective 3e-7 off) within 45 iterations, but its dual
-# residual sits at float32's rounding floor of ‖P x‖ (entries to 9·10³, 1000 terms a row), 0.2–0.7
-# against a tolerance of ≈ 1; whether it lands below depends on rounding order: SOLVED at 45 iterations
-# with XLA's default optimization, MAX_ITER (at 300 too) at the suite's level 0.
+# CVXQP3_M is left out of float32: its x is nearly right (objective 3e-7 off), but its dual residual
+# stalls at 0.4–0.9 against a tolerance of 0.19 (rtol 1e-5 of ‖z_box‖ ≈ 2·10⁴). That is not round-off of
+# P x (≈ 4e-3 here) but the float32 Newton step at N = 1000, whose active bounds put barrier terms far
+# above P into K_p; whether a run gets below depends on the rounding order (SOLVED at 45 iterations with
+# XLA's default optimization, MAX_ITER at the suite's level 0, also at 300; refine=4 solves at 97, 8 not).
 MEDIUM_F32 = ["CVXQP1_M", "CVXQP2_M"]
 
 
