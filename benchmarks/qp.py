@@ -16,6 +16,11 @@ float32 gets `--tol` as its `solver_tol`.
 
     python benchmarks/qp.py --quick
     python benchmarks/qp.py --batches 1 64 1024 4096 --dtype float32 --out benchmarks/out/qp_gpu
+    python benchmarks/qp.py --batches 1 --pin-core 0 ...     # the whole process on one CPU core
+
+`--pin-core` sets the process's CPU affinity before JAX starts, so XLA:CPU sizes its thread pool to one
+core; at batch 1 that saves the cross-thread hand-offs of its many small kernels (benchmarks/RESULTS.md
+"Batch 1 on one core"). The peers run in the same process, so they are pinned too.
 """
 
 from __future__ import annotations
@@ -46,6 +51,8 @@ def parse():
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--peer-problems", type=int, default=50, help="problems timed per CPU peer")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--pin-core", type=int, default=None, metavar="K",
+                    help="run the whole process on CPU core K (set before JAX starts; Linux)")
     ap.add_argument("--out", default="benchmarks/out/qp", help="output prefix: writes PREFIX.json and PREFIX.md")
     a = ap.parse_args()
     if a.quick:
@@ -57,6 +64,8 @@ def parse():
 
 def main():
     args = parse()
+    if args.pin_core is not None:  # before JAX creates its CPU client and thread pool
+        os.sched_setaffinity(0, {args.pin_core})
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -71,6 +80,7 @@ def main():
         jax=jax.__version__, device=str(device), device_kind=getattr(device, "device_kind", "?"),
         platform=platform.platform(), processor=platform.processor(), cpu_count=os.cpu_count(),
         python=sys.version.split()[0], tol=args.tol, repeats=args.repeats,
+        cpu_affinity=sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
     )
     print(json.dumps(meta), flush=True)
     rows = []
@@ -314,7 +324,8 @@ def _qpax(qp_np, B, dt, tol, repeats):
 
 def _markdown(meta, rows):
     out = [f"device: {meta['device']} ({meta['device_kind']}), {meta['cpu_count']} CPU cores, jax {meta['jax']}, "
-           f"python {meta['python']}, tol {meta['tol']}, steady = median of {meta['repeats']}\n",
+           f"python {meta['python']}, tol {meta['tol']}, steady = median of {meta['repeats']}, "
+           f"CPU affinity {meta.get('cpu_affinity')}\n",
            "| form | dtype | solver | batch | compile s | steady ms | µs/QP | iters med/p99/max | fail | obj err |",
            "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
