@@ -201,3 +201,11 @@ def test_hessian_matches_differences_of_the_gradient():
     H_fd = np.stack([(g(q + eps * e) - g(q - eps * e)) / (2 * eps) for e in np.eye(4)])
     np.testing.assert_allclose(H, H_fd, atol=1e-7)
     np.testing.assert_allclose(H, H.T, atol=1e-9)
+
+
+def test_derivatives_of_an_empty_problem_are_empty():
+    # a QP without variables or rows: nothing to factor, both modes return empty derivatives
+    qp = QP(P=np.zeros((0, 0)), q=np.zeros(0))
+    g = jax.grad(lambda q: solve_qp(qp.replace(q=q)).gap)(jnp.asarray(qp.q))
+    _, dx = jax.jvp(lambda q: solve_qp(qp.replace(q=q)).x, (jnp.asarray(qp.q),), (jnp.zeros(0),))
+    assert g.shape == (0,) and dx.shape == (0,)

@@ -67,11 +67,12 @@ ADMM_FAILS: dict[str, str] = {
 
 NAMES = list(mm.PROBLEMS)
 GEN_NAMES = list(mm.GENERATED)
-ALL = {**mm.PROBLEMS, **mm.GENERATED, **mm.MEDIUM}
+SMALL_AND_GENERATED = {**mm.PROBLEMS, **mm.GENERATED}  # both solvers, one at a time
+ALL = {**SMALL_AND_GENERATED, **mm.MEDIUM}
 
 
 def _cases(solver):
-    for name in {**mm.PROBLEMS, **mm.GENERATED}:
+    for name in SMALL_AND_GENERATED:
         reason = ADMM_FAILS.get(name) if solver == "admm" else None
         marks = [pytest.mark.xfail(strict=True, reason=reason)] if reason else []
         yield pytest.param(name, marks=marks, id=name)
@@ -199,8 +200,8 @@ def test_generated_float32(name, solver):
     assert abs(f - p.opt) <= F32_OBJ_RTOL * max(1.0, abs(p.opt)), f"{name}: f = {f!r}, published {p.opt!r}"
 
 
-# The medium sizes: float64 interior point only (ADMM needs 4000+ iterations of 1000-square products
-# there, and float32 takes ~200 iterations: benchmarks/RESULTS.md "Standard QP test set").
+# The medium sizes: the interior point only (ADMM needs 4000+ iterations of 1000-square products there:
+# benchmarks/RESULTS.md "Standard QP test set"), in float64 here and in float32 below.
 MEDIUM_SIZES = {"CVXQP1_M": (500, 1000), "CVXQP2_M": (250, 1000), "CVXQP3_M": (750, 1000)}
 
 

@@ -569,6 +569,8 @@ def equilibrated_factor(M, n_pos, eps=1e-11, passes=6):
     R = jnp.ones(size, M.dtype)
     S = jnp.ones(size, M.dtype)
     Ms = M
+    if size == 0:  # nothing to factor (a QP without variables or rows); `equilibrated_solve` returns r
+        return R, S, Ms, None, jnp.ones((), bool)
     for _ in range(passes):
         rr = 1.0 / jnp.sqrt(jnp.maximum(jnp.max(jnp.abs(Ms), axis=1), 1e-30))
         ss = 1.0 / jnp.sqrt(jnp.maximum(jnp.max(jnp.abs(Ms), axis=0), 1e-30))
@@ -591,13 +593,6 @@ def equilibrated_solve(factor, r, refine=3):
     for _ in range(refine):
         ys = ys + jax.scipy.linalg.lu_solve(lu, rs - mm(Ms, ys))
     return S * ys
-
-
-def solve_equilibrated(M, r, n_pos, refine=3, eps=1e-11, passes=6):
-    """Solve the square system M y = r robustly (`equilibrated_factor`, then `equilibrated_solve`)."""
-    if M.shape[0] == 0:
-        return r
-    return equilibrated_solve(equilibrated_factor(M, n_pos, eps, passes), r, refine)
 
 
 def solution_from(d: Dense, x, y, zk, status, iterations, pr: Products | None = None) -> Solution:
