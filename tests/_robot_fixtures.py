@@ -38,6 +38,23 @@ def gym_humanoid():
     )
 
 
+GYM_ANT_XML = Path(gymnasium.__file__).resolve().parent / "envs" / "mujoco" / "assets" / "ant.xml"
+# Gymnasium's ant: its lower legs are unnamed bodies, so the supports are named by their geoms. Each foot
+# is one point at the far end of its leg capsule (body frame); the keyframe bends the ankles 50° down.
+ANT_FEET = ("left_ankle_geom", "right_ankle_geom", "third_ankle_geom", "fourth_ankle_geom")
+ANT_TIPS = np.array([[[0.4, 0.4, 0.0]], [[-0.4, 0.4, 0.0]], [[-0.4, -0.4, 0.0]], [[0.4, -0.4, 0.0]]])
+
+
+@functools.lru_cache(maxsize=None)
+def ant():
+    """Supports on unnamed bodies (`Support.body` is None), gear-150 motors, four point feet."""
+    a = np.deg2rad(50.0)  # qpos: free joint, then (hip, ankle) of legs 1-4
+    qpos = [0.0, 0.0, 0.5, 1.0, 0.0, 0.0, 0.0, 0.0, a, 0.0, -a, 0.0, -a, 0.0, a]
+    key = f'<keyframe><key name="stand" qpos="{" ".join(f"{v:.6f}" for v in qpos)}"/></keyframe>'
+    xml = GYM_ANT_XML.read_text().replace("</mujoco>", key + "</mujoco>")
+    return load_robot(xml, supports=ANT_FEET, lattice=ANT_TIPS, mu=1.0, reference_key="stand")
+
+
 def _quadruped_xml() -> str:
     legs, motors = [], []
     for leg, x, y in (("fl", 0.25, 0.12), ("fr", 0.25, -0.12), ("hl", -0.25, 0.12), ("hr", -0.25, -0.12)):
@@ -85,7 +102,7 @@ def quadruped():
                       lattice=np.zeros((1, 3)), n_faces=6, mu=0.8, reference_key="home")
 
 
-ROBOTS = {"humanoid30": humanoid, "gym_humanoid": gym_humanoid, "quadruped": quadruped}
+ROBOTS = {"humanoid30": humanoid, "gym_humanoid": gym_humanoid, "quadruped": quadruped, "ant": ant}
 
 
 def random_state(robot, rng: np.random.Generator, vel_scale: float = 1.0):

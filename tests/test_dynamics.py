@@ -11,6 +11,7 @@ from mujoco import mjx
 
 import _robot_fixtures as fx
 from wbqp_jax import dynamics as dyn
+from wbqp_jax.robots import load_robot
 
 TOL = 1e-8  # C MuJoCo comparisons, float64
 N_STATES = 3
@@ -18,7 +19,7 @@ N_STATES = 3
 
 @functools.lru_cache(maxsize=None)
 def _jitted(robot):
-    frames = tuple(dyn.frame(robot, robot.mj_model.body(b).name) for b in range(1, robot.mj_model.nbody))
+    frames = tuple(dyn.frame(robot, b) for b in range(1, robot.mj_model.nbody))  # ids: the ant has unnamed bodies
 
     @jax.jit
     def f(m, d, active):
@@ -229,6 +230,25 @@ def test_unknown_frame_lists_valid_names():
     robot = fx.humanoid()
     with pytest.raises(ValueError, match=r"unknown frame 'left_hnd'.*valid bodies: .*'left_hand'.*valid sites: .*'left_palm'"):
         dyn.frame(robot, "left_hnd")
+
+
+def test_frames_of_unnamed_bodies_and_bad_frame_arguments():
+    """The ant's feet are unnamed bodies: its supports, their names and body ids all give their frame.
+    A `None` name (an unnamed body's `Support.body`) is a TypeError, never a crash inside MuJoCo."""
+    robot = fx.ant()
+    sup = robot.supports[0]
+    assert sup.body is None and sup.name == "left_ankle_geom"
+    by_support, by_name, by_id = dyn.frame(robot, sup), dyn.frame(robot, sup.name), dyn.frame(robot, sup.body_id)
+    assert by_support.body_id == by_name.body_id == by_id.body_id == sup.body_id
+    assert dyn.frame(robot, sup, pos=sup.points[0]).pos == tuple(sup.points[0])
+    with pytest.raises(TypeError, match=r"robot.supports\[i\]"):
+        dyn.frame(robot, None)
+    with pytest.raises(ValueError, match=r"body id 99 is out of range"):
+        dyn.frame(robot, 99)
+    with pytest.raises(ValueError, match=r"unknown frame ''"):
+        dyn.frame(robot, "")
+    with pytest.raises(TypeError, match=r"support names must be body or geom names"):
+        load_robot(fx.GYM_ANT_XML, supports=(None,), lattice=np.zeros((1, 3)))
 
 
 def test_robot_is_a_static_jit_argument_and_mu_is_traced():

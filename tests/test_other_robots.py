@@ -1,7 +1,8 @@
 """The hierarchy on robots other than the embedded humanoid, under `jit`: Gymnasium's humanoid (actuators
-out of dof order, so S is a permuted selection) and a quadruped (a passive ball joint, a geared slide joint
-whose actuator comes last, point feet on four supports, a 6-edge pyramid). Physical consistency is checked
-against C MuJoCo's mass matrix, bias forces and body Jacobians."""
+out of dof order, so S is a permuted selection), a quadruped (a passive ball joint, a geared slide joint
+whose actuator comes last, point feet on four supports, a 6-edge pyramid) and Gymnasium's ant (supports
+named by geoms on unnamed bodies, gear-150 motors, point feet at the ends of its leg capsules). Physical
+consistency is checked against C MuJoCo's mass matrix, bias forces and body Jacobians."""
 
 from __future__ import annotations
 
@@ -20,7 +21,7 @@ from wbqp_jax import dynamics as dyn
 from wbqp_jax.formulation import Layout
 from wbqp_jax.hierarchy import Formulation, Pinning
 
-ROBOTS = ("gym_humanoid", "quadruped")
+ROBOTS = ("gym_humanoid", "quadruped", "ant")
 
 
 @functools.lru_cache(maxsize=None)
@@ -28,7 +29,9 @@ def _setup(name):
     robot = fx.ROBOTS[name]()
     point_feet = robot.N_P == 1  # a point foot has no orientation to hold
     Task = wb.FramePositionTask if point_feet else wb.FrameTask
-    feet = tuple(Task(dyn.frame(robot, s.body), name=s.body) for s in robot.supports)
+    # the support itself names the frame (the ant's feet are unnamed bodies); a point foot is its contact point
+    feet = tuple(Task(dyn.frame(robot, s, pos=s.points[0] if point_feet else None), name=s.name)
+                 for s in robot.supports)
     com, posture = wb.ComTask(), wb.PostureTask.create(robot)
     stack = wb.Stack(levels=(feet, (com,), (posture,)))
 

@@ -36,7 +36,7 @@ from mujoco import mjx
 
 from wbqp_jax import contact
 from wbqp_jax._pytree import pytree_dataclass, static_field
-from wbqp_jax.robots.robot import Robot
+from wbqp_jax.robots.robot import Robot, Support
 
 
 @pytree_dataclass
@@ -161,26 +161,44 @@ def whole_body_terms(robot: Robot, m: mjx.Model, d: mjx.Data, active, *, mu=None
 # frames
 
 
-def frame(robot: Robot, name: str, pos=None) -> Frame:
-    """The frame of body `name`, or of site `name` (bodies take precedence).
+def frame(robot: Robot, name: str | int | Support, pos=None) -> Frame:
+    """The frame of a body, a site or a support.
 
-    `pos` (3,) shifts the origin, in the body (or site) frame. Unknown names raise with the valid ones.
+    `name`: a body name, else a site name, else the name of one of `robot.supports` (which may be a
+    geom's: the frame is then its body's); a body id (int); or a `Support` itself. Ids and supports
+    reach bodies the MJCF leaves unnamed. `pos` (3,) shifts the origin, in the body (or site) frame.
+    Unknown names raise with the valid ones.
     """
     mm = robot.mj_model
-    b = mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_BODY, name)
-    if b >= 0:
-        off = np.zeros(3) if pos is None else np.asarray(pos, dtype=np.float64)
-        return Frame(name=name, body_id=int(b), pos=_tup(off))
-    s = mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_SITE, name)
-    if s < 0:
-        bodies = [mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(mm.nbody)]
-        sites = [mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_SITE, i) for i in range(mm.nsite)]
-        raise ValueError(f"unknown frame {name!r}: not a body or site; valid bodies: {bodies}; valid sites: {sites}")
-    R_bs = np.zeros(9)
-    mujoco.mju_quat2Mat(R_bs, mm.site_quat[s])
-    R_bs = R_bs.reshape(3, 3)
     off = np.zeros(3) if pos is None else np.asarray(pos, dtype=np.float64)
-    return Frame(name=name, body_id=int(mm.site_bodyid[s]), pos=_tup(mm.site_pos[s] + R_bs @ off), rot=_tup(R_bs))
+    if isinstance(name, Support):
+        return Frame(name=name.body or name.name, body_id=int(name.body_id), pos=_tup(off))
+    if isinstance(name, (int, np.integer)) and not isinstance(name, bool):
+        if not 0 < name < mm.nbody:
+            raise ValueError(f"body id {name} is out of range: the robot's bodies are 1..{mm.nbody - 1} (0 is the world)")
+        return Frame(name=mm.body(int(name)).name or f"body{int(name)}", body_id=int(name), pos=_tup(off))
+    if not isinstance(name, str):
+        # MuJoCo's name lookup crashes the process on None (an unnamed body's `Support.body`)
+        raise TypeError(f"frame expects a body or site name (str), a body id (int) or one of robot.supports, "
+                        f"got {name!r}; for a support on an unnamed body pass the support itself: "
+                        "dyn.frame(robot, robot.supports[i])")
+    b = mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_BODY, name) if name else -1
+    if b >= 0:
+        return Frame(name=name, body_id=int(b), pos=_tup(off))
+    s = mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_SITE, name) if name else -1
+    if s >= 0:
+        R_bs = np.zeros(9)
+        mujoco.mju_quat2Mat(R_bs, mm.site_quat[s])
+        R_bs = R_bs.reshape(3, 3)
+        return Frame(name=name, body_id=int(mm.site_bodyid[s]), pos=_tup(mm.site_pos[s] + R_bs @ off), rot=_tup(R_bs))
+    for sup in robot.supports:
+        if sup.name == name:
+            return frame(robot, sup, pos)
+    bodies = [mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(mm.nbody)]
+    sites = [mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_SITE, i) for i in range(mm.nsite)]
+    raise ValueError(f"unknown frame {name!r}: not a body, site or support; valid bodies: {bodies}; "
+                     f"valid sites: {sites}; supports: {[sp.name for sp in robot.supports]}; "
+                     "a body without a name is reached by its id")
 
 
 def frame_kinematics(robot: Robot, m: mjx.Model, d: mjx.Data, f: Frame) -> FrameKinematics:

@@ -258,12 +258,11 @@ class WholeBodyController:
         `momentum` adds the centroidal angular-momentum task `angular_momentum` (to the COM level
         unless `levels` places it). `solver=None` takes `default_solver` for the precision of
         `robot.m` (float64 or float32)."""
-        mm = robot.mj_model
         if robot.N_S > len(FOOT_NAMES):
             raise ValueError(f"at most {len(FOOT_NAMES)} supports are supported, robot has {robot.N_S}")
         feet = _foot_tasks(robot)
-        pelvis_name = pelvis_body or mm.body(robot.root_body_id).name
-        pelvis = FrameOrientationTask(frame=dyn.frame(robot, pelvis_name), name="pelvis")
+        # the root body by id: MJCFs may leave it unnamed
+        pelvis = FrameOrientationTask(frame=dyn.frame(robot, pelvis_body or int(robot.root_body_id)), name="pelvis")
         torso = FrameOrientationTask(frame=dyn.frame(robot, torso_body), name="torso")
         com = ComTask(name="com")
         posture = PostureTask.create(robot, name="posture")
@@ -362,10 +361,10 @@ def _foot_tasks(robot: Robot) -> tuple[FrameTask, ...]:
     the legs may not have (a 3-dof leg pinned at 6 rows per foot over-determines the contact level, and
     its least-squares pins are nearly dependent: benchmarks/RESULTS.md, "Other robots")."""
     if robot.N_P == 1:
-        return tuple(FrameTask(frame=dyn.Frame(name=s.body, body_id=s.body_id, pos=tuple(map(float, p[0]))),
+        return tuple(FrameTask(frame=dyn.frame(robot, s, pos=p[0]),
                                name=FOOT_NAMES[i], rows=(3, 4, 5))
                      for i, (s, p) in enumerate(zip(robot.supports, robot.lattice)))
-    return tuple(FrameTask(frame=dyn.Frame(name=s.body, body_id=s.body_id), name=FOOT_NAMES[i])
+    return tuple(FrameTask(frame=dyn.frame(robot, s), name=FOOT_NAMES[i])
                  for i, s in enumerate(robot.supports))
 
 

@@ -58,10 +58,12 @@ class Support:
 
     `points` (N_P, 3) are the contact points in the support body's frame; the support origin `o_i`
     is that body's frame origin (MuJoCo `xpos`), where the support Jacobian and wrench are taken.
+    `name` is the name it was given by (a body or a geom); `body` is its body's MJCF name, `None` when
+    the MJCF leaves that body unnamed (`dynamics.frame(robot, support)` takes the support itself).
     """
 
     name: str
-    body: str
+    body: str | None
     body_id: int
     points: np.ndarray
 
@@ -343,6 +345,8 @@ _COUNTS = {
 
 
 def _name2id(mm: mujoco.MjModel, obj: mujoco.mjtObj, name: str, kind: str) -> int:
+    if not isinstance(name, str):  # MuJoCo's lookup crashes the process on None
+        raise TypeError(f"a {kind} name must be a str, got {name!r}")
     i = mujoco.mj_name2id(mm, obj, name)
     if i < 0:
         valid = _names(mm, obj, getattr(mm, _COUNTS[obj]))
@@ -461,6 +465,8 @@ def _resolve_supports(mm: mujoco.MjModel, supports: Sequence[str]):
         raise ValueError(f"duplicate support names: {supports}")
     body_names, body_ids, geoms = [], [], []
     for s in supports:
+        if not isinstance(s, str):  # MuJoCo's lookup crashes the process on None
+            raise TypeError(f"support names must be body or geom names (str), got {s!r} in {supports}")
         b = mujoco.mj_name2id(mm, mujoco.mjtObj.mjOBJ_BODY, s)
         g = -1
         if b < 0:
