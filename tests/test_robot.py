@@ -289,6 +289,8 @@ def test_loader_unknown_names_list_valid_ones():
         load_robot(HUMANOID30_XML, supports=("left_fot", "right_foot"), lattice=BoxCorners())
     with pytest.raises(ValueError, match=r"unknown geom 'nope'.*valid geom names"):
         load_robot(HUMANOID30_XML, supports=("left_foot", "right_foot"), lattice=BoxCorners(geoms=("nope", "right_foot")))
+    with pytest.raises(ValueError, match=r"unknown keyframe 'stnad'.*\['stand'\]"):  # explicit lattice too
+        load_robot(HUMANOID30_XML, supports=("left_foot", "right_foot"), lattice=np.zeros((1, 3)), reference_key="stnad")
     r = fx.humanoid()
     with pytest.raises(ValueError, match=r"unknown keyframe 'crouch'.*\['stand'\]"):
         r.keyframe_qpos("crouch")

@@ -278,6 +278,8 @@ def load_robot(
     if not (np.isfinite(mu) and mu > 0):
         raise ValueError(f"mu must be a positive number, got {mu}")
 
+    if reference_key is not None:  # checked for any lattice: a misspelt key is an error, not qpos0
+        _name2id(mm, mujoco.mjtObj.mjOBJ_KEY, reference_key, "keyframe")
     act = _actuators(mm)
     body_names, body_ids, support_geoms = _resolve_supports(mm, supports)
     points = _lattice(mm, lattice, body_ids, support_geoms, reference_key)
