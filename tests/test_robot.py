@@ -284,6 +284,14 @@ def test_loader_explicit_lattice_per_support():
     assert r.N_P == 3
 
 
+def test_standing_qpos_rejects_bad_configurations():
+    r = fx.humanoid()
+    with pytest.raises(ValueError, match=rf"qpos must be {r.nq} finite numbers \(nq\), got shape \(3,\)"):
+        r.standing_qpos(np.zeros(3))
+    with pytest.raises(ValueError, match=r"non-finite entries"):
+        r.standing_qpos(np.full(r.nq, np.nan))
+
+
 def test_loader_unknown_names_list_valid_ones():
     with pytest.raises(ValueError, match=r"unknown support 'left_fot'.*valid bodies: .*'left_foot'.*valid geoms"):
         load_robot(HUMANOID30_XML, supports=("left_fot", "right_foot"), lattice=BoxCorners())
