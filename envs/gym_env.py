@@ -64,6 +64,8 @@ class HumanoidGymEnv(gym.Env):
         return self._state
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if isinstance(seed, np.integer):
+            seed = int(seed)  # Gymnasium's seeding takes Python ints only; numpy's (rng.integers) are common
         super().reset(seed=seed)
         if seed is not None:
             key = jax.random.PRNGKey(int(seed))

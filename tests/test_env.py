@@ -73,7 +73,9 @@ def test_seeding_is_deterministic(single):
     o2, _ = single.reset(seed=3)
     s2 = single.step(a)[0]
     o3, _ = single.reset(seed=4)
+    o4, _ = single.reset(seed=np.int64(3))  # numpy integers seed like Python ints
     np.testing.assert_array_equal(o1, o2)
+    np.testing.assert_array_equal(o1, o4)
     np.testing.assert_array_equal(s1, s2)
     assert not np.array_equal(o1, o3)
 
