@@ -1,6 +1,6 @@
 """Closed loop of the default controller on a fixture robot (25 ticks, hold targets): iterations and status per level and tick.
 
-    python benchmarks/results/certificates_2026-12-18/gym_closed_loop.py gym_humanoid 25 [orth]
+    python benchmarks/results/certificates_2026-12-18/gym_closed_loop.py gym_humanoid 25 [orth]   (or quadruped, ant)
 
 `orth` runs the stack with `Stack.orthogonal_pins=True` (benchmarks/RESULTS.md, "Orthogonal pins").
 """
@@ -13,7 +13,7 @@ from wbqp_jax.control import sim
 name = sys.argv[1] if len(sys.argv) > 1 else "gym_humanoid"
 n_ticks = int(sys.argv[2]) if len(sys.argv) > 2 else 25
 robot = fx.ROBOTS[name]()
-torso = {"gym_humanoid": "torso", "quadruped": "trunk"}[name]
+torso = {"gym_humanoid": "torso", "quadruped": "trunk", "ant": "torso"}[name]
 ctrl = WholeBodyController.create(robot, torso_body=torso)
 if "orth" in sys.argv[3:]:
     ctrl = dataclasses.replace(ctrl, stack=dataclasses.replace(ctrl.stack, orthogonal_pins=True))
