@@ -36,7 +36,7 @@ from mujoco import mjx
 
 from wbqp_jax import contact
 from wbqp_jax._pytree import pytree_dataclass, static_field
-from wbqp_jax.robots.robot import Robot, Support
+from wbqp_jax.robots.robot import Robot, Support, _names
 
 
 @pytree_dataclass
@@ -194,10 +194,9 @@ def frame(robot: Robot, name: str | int | Support, pos=None) -> Frame:
     for sup in robot.supports:
         if sup.name == name:
             return frame(robot, sup, pos)
-    bodies = [mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_BODY, i) for i in range(mm.nbody)]
-    sites = [mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_SITE, i) for i in range(mm.nsite)]
-    raise ValueError(f"unknown frame {name!r}: not a body, site or support; valid bodies: {bodies}; "
-                     f"valid sites: {sites}; supports: {[sp.name for sp in robot.supports]}; "
+    raise ValueError(f"unknown frame {name!r}: not a body, site or support; valid bodies: "
+                     f"{_names(mm, mujoco.mjtObj.mjOBJ_BODY, mm.nbody)}; "
+                     f"valid sites: {_names(mm, mujoco.mjtObj.mjOBJ_SITE, mm.nsite)}; supports: {[sp.name for sp in robot.supports]}; "
                      "a body without a name is reached by its id")
 
 

@@ -180,9 +180,10 @@ class Robot:
         angles are kept: the soles are level only if they are level at `qpos`."""
         mm = self.mj_model
         q = np.array(mm.qpos0 if qpos is None else qpos, dtype=np.float64)
-        if q.shape != (mm.nq,) or not np.all(np.isfinite(q)):
-            raise ValueError(f"qpos must be {mm.nq} finite numbers (nq), got shape {q.shape}"
-                             + ("" if q.shape != (mm.nq,) else " with non-finite entries"))
+        if q.shape != (mm.nq,):
+            raise ValueError(f"qpos must be {mm.nq} finite numbers (nq), got shape {q.shape}")
+        if not np.all(np.isfinite(q)):
+            raise ValueError(f"qpos must be {mm.nq} finite numbers (nq), got non-finite entries")
         md = mujoco.MjData(mm)
         md.qpos[:] = q
         mujoco.mj_kinematics(mm, md)
