@@ -49,6 +49,9 @@ def parse():
                          "`control.controller.default_solver`)")
     ap.add_argument("--cholesky", choices=["xla", "fused"], default="xla",
                     help="factorization of the level solver (`InteriorPoint(cholesky=...)`; fused: GPU batches)")
+    ap.add_argument("--compaction", type=float, default=None,
+                    help="`InteriorPoint(compaction=...)`: fraction of lanes below which the unfinished ones "
+                         "finish in a smaller batch (0: off; default: the solver's, 0.125)")
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--peer-problems", type=int, default=20, help="states whose cascade each CPU peer solves")
     ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp"])
@@ -214,13 +217,14 @@ def main():
 
     dtype = np.float64 if args.dtype == "float64" else np.float32
     robot, tasks, levels = scenario()
+    comp = {} if args.compaction is None else {"compaction": args.compaction}
     if dtype == np.float64:
-        solver = InteriorPoint(tol=args.tol, max_iter=args.max_iter, cholesky=args.cholesky)
+        solver = InteriorPoint(tol=args.tol, max_iter=args.max_iter, cholesky=args.cholesky, **comp)
         pin_tol = max(1e-5, 10 * args.tol)
     else:
         # float32: the stack's float32 defaults (`Stack.resolve`: 1e-2 band, 1e-5 / 1e-4 regularization,
         # δ_min 1e-5), the solver's float32 tolerances
-        solver, pin_tol = InteriorPoint(max_iter=args.max_iter, cholesky=args.cholesky), None
+        solver, pin_tol = InteriorPoint(max_iter=args.max_iter, cholesky=args.cholesky, **comp), None
     regs = {}
     stack = Stack(levels, solver=solver, pin_tol=pin_tol, **regs)
     inputs = make_inputs(robot, tasks)

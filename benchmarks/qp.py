@@ -45,7 +45,8 @@ def parse():
     ap.add_argument("--solvers", nargs="+", default=["ipm", "ipm_elim", "admm"],
                     help="ours: ipm (InteriorPoint), ipm_normal / ipm_schur (InteriorPoint(kkt=...)), "
                          "ipm_elim (InteriorPoint(eliminate_equalities=True)), "
-                         "ipm_fused (InteriorPoint(cholesky='fused'), for GPU batches), admm")
+                         "ipm_fused (InteriorPoint(cholesky='fused'), for GPU batches), admm; ipm_plain / "
+                         "admm_plain: compaction=0 (every lane runs until the slowest stops)")
     ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp", "osqp", "clarabel", "qpax"])
     ap.add_argument("--tol", type=float, default=1e-6)
     ap.add_argument("--repeats", type=int, default=10)
@@ -101,6 +102,10 @@ def main():
             return InteriorPoint(tol=tol, rtol=rtol, eliminate_equalities=True)
         if name == "admm":
             return ADMM(tol=tol, rtol=rtol)
+        if name == "ipm_plain":  # no compaction of the last lanes under vmap (`InteriorPoint.compaction`)
+            return InteriorPoint(tol=tol, rtol=rtol, compaction=0.0)
+        if name == "admm_plain":
+            return ADMM(tol=tol, rtol=rtol, compaction=0.0)
         raise ValueError(f"unknown solver {name!r}")
 
     for form in args.forms:

@@ -20,7 +20,8 @@ termination test, OSQP's infeasibility certificates on (δx, δy) over the block
 changes ρ by more than `RHO_ADAPT_TOL` (OSQP's `adaptive_rho_tolerance`), and the next block refactors.
 Bounds that can never be met (l > u, lb > ub, a lower bound of +inf; only possible for traced inputs) are
 PRIMAL_INFEASIBLE up front.
-Converged lanes are frozen by the per-lane `while_loop` predicate under `vmap`.
+Converged lanes are frozen by the per-lane `while_loop` predicate under `vmap`, and the last unfinished
+lanes finish in a smaller batch (`ADMM.compaction`, `batching.while_loop`).
 
 A lane that ends at `max_iter` is polished (`ADMM.polish`, OSQP §4.2): rows with z − l̃ < −y or
 ũ − z < y are taken as active, the QP with those rows as equalities is solved (one n × n Cholesky of
@@ -38,7 +39,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wbqp_jax._pytree import pytree_dataclass
-from wbqp_jax.qp import kkt
+from wbqp_jax.qp import batching, kkt
 from wbqp_jax.qp.kkt import Dense, mm
 from wbqp_jax.qp.problem import Solution, Status
 from wbqp_jax.qp.solvers import ADMM, _default_tol
@@ -204,7 +205,7 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
 
         st = jax.lax.fori_loop(0, n_blocks, fixed_body, state)
     else:
-        st = jax.lax.while_loop(lambda st: ~st.done & (st.k < cfg.max_iter), block, state)
+        st = batching.while_loop(lambda st: ~st.done & (st.k < cfg.max_iter), block, state, keep=cfg.compaction)
 
     x, y = st.x, st.y
     if cfg.polish:

@@ -30,9 +30,10 @@ augmented by γAᵀA at A's own scale (`InteriorPoint.augment`; S gets the facto
 directions fixed by the equalities alone are not left to ρ. Refinement steps (float32) correct both
 block equations against the unboosted matrices.
 
-Batching: the loop is a `lax.while_loop` whose condition is per-lane "not done"; under `vmap` JAX runs
-the body while any lane is active and keeps done lanes' state unchanged (select by the per-lane
-predicate), which is what keeps a converged float32 lane from drifting. A step that produces a
+Batching: the loop's condition is per-lane "not done"; under `vmap` the body runs while any lane is
+active and done lanes keep their state unchanged (select by the per-lane predicate), which is what keeps a
+converged float32 lane from drifting. Once few lanes are left (`InteriorPoint.compaction`) they finish
+in a smaller batch (`batching.while_loop`), so the done lanes stop costing iterations. A step that produces a
 non-finite value is rejected and ends that lane with `NUMERICAL_ERROR`, unless δ's floor had been lowered
 (`DELTA_STALL_F64`): then the lane goes back to its last finite iterate at δ_min and goes on, without
 lowering again.
@@ -47,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wbqp_jax._pytree import pytree_dataclass, static_field
-from wbqp_jax.qp import kkt
+from wbqp_jax.qp import batching, kkt
 from wbqp_jax.qp.kkt import Dense, mm
 from wbqp_jax.qp.problem import Solution, Status
 from wbqp_jax.qp.solvers import InteriorPoint, _default_tol
@@ -602,7 +603,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         keep = jax.tree_util.tree_map(lambda a, b: jnp.where(retreat, a, b), back, keep)
         return keep.replace(k=k, status=status, done=done)
 
-    st = jax.lax.while_loop(cond, body, state)
+    st = batching.while_loop(cond, body, state, keep=cfg.compaction)
     x, y, z = lift(st.x, st.y, st.z)
     x = jnp.where(ok_inputs, x, 0.0)
     # the reported residuals reuse the last iterate's products (elementwise unscaled) unless lifted

@@ -115,6 +115,11 @@ class InteriorPoint:
         that factors and inverts in registers, a second one per vector solve, matrix products for
         matrix right-hand sides; meant for large `vmap` batches on a GPU; off the GPU it runs
         interpreted and is slow). Same iterates up to rounding; its GPU speed is not yet measured.
+      compaction: under `vmap`, once at most this fraction of the lanes is still iterating, the loop
+        gathers them into a batch of that size and finishes there (recursively; `wbqp_jax.qp.batching`),
+        instead of running the whole batch until its slowest lane stops. Every lane takes the same
+        iterations; only the cost of the finished lanes goes. 0 turns it off. Batches of at most
+        `batching.MIN_LANES` (32) lanes, and solves without `vmap`, run the plain loop.
 
     float32 guarantees (tests/test_qp_float32.py): every matrix product runs at HIGHEST precision
     (TF32 on GPUs breaks the step), slacks and duals are floored at 1e-18, a lane that has converged
@@ -137,6 +142,7 @@ class InteriorPoint:
     kkt: str | None = None
     cholesky: str = "xla"
     augment: float | None = None
+    compaction: float = 0.125
 
     def __post_init__(self):
         _check_positive(self, "max_iter", "rho_init", "delta_init", "infeasibility_tol")
@@ -151,6 +157,7 @@ class InteriorPoint:
             raise ValueError(f"InteriorPoint(kkt={self.kkt!r}) must be None, 'normal' or 'schur'.")
         if self.cholesky not in ("xla", "fused"):
             raise ValueError(f"InteriorPoint(cholesky={self.cholesky!r}) must be 'xla' or 'fused'.")
+        _check_compaction(self)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -176,6 +183,11 @@ class ADMM:
         equality-constrained QP they define (OSQP's polish); the result replaces the iterate, as
         `SOLVED`, only if it meets the tolerance. One n × n Cholesky per lane at the end (under `vmap`
         every lane pays it: ~5 % on WBC levels).
+      compaction: under `vmap`, once at most this fraction of the lanes is still iterating (in blocks of `check_every`), the loop
+        gathers them into a batch of that size and finishes there (recursively; `wbqp_jax.qp.batching`),
+        instead of running the whole batch until its slowest lane stops. Every lane takes the same
+        iterations; only the cost of the finished lanes goes. 0 turns it off. Batches of at most
+        `batching.MIN_LANES` (32) lanes, and solves without `vmap`, run the plain loop.
     """
 
     tol: float | None = None
@@ -189,12 +201,14 @@ class ADMM:
     fixed_iterations: bool = False
     infeasibility_tol: float = 1e-5
     polish: bool = True
+    compaction: float = 0.125
 
     def __post_init__(self):
         _check_positive(self, "max_iter", "rho", "sigma", "check_every", "infeasibility_tol")
         _check_optional_positive(self, "tol", "rtol")
         if not 0.0 < self.alpha < 2.0:
             raise ValueError(f"ADMM(alpha={self.alpha}): the over-relaxation must lie in (0, 2).")
+        _check_compaction(self)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -245,6 +259,12 @@ def _check_positive(obj, *names):
         value = getattr(obj, name)
         if not value > 0:
             raise ValueError(f"{type(obj).__name__}({name}={value!r}) must be > 0.")
+
+
+def _check_compaction(obj):
+    if not (isinstance(obj.compaction, (int, float)) and 0.0 <= obj.compaction < 1.0):
+        raise ValueError(f"{type(obj).__name__}(compaction={obj.compaction!r}) must be a fraction in [0, 1) "
+                         "(0: no compaction).")
 
 
 def _check_optional_positive(obj, *names):
