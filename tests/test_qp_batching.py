@@ -73,6 +73,8 @@ def test_the_vmapped_program_gathers_and_small_batches_do_not(rates):
 
     assert "sort" in prims(600)  # the unfinished lanes are picked by a stable sort
     assert "sort" not in prims(batching.MIN_LANES)
+    assert "sort" in prims(57)  # a sub-batch of ceil(57 / 8) = 8 lanes
+    assert "sort" not in prims(56)  # it would have 7 < MIN_LANES
     off = jax.vmap(lambda a: batching.while_loop(lambda s: s < a, lambda s: s + 1.0, 0.0, keep=0.0))
     assert "sort" not in str(jax.make_jaxpr(off)(rates))
     with pytest.raises(ValueError, match=r"keep must be in \[0, 1\)"):
@@ -82,7 +84,7 @@ def test_the_vmapped_program_gathers_and_small_batches_do_not(rates):
 @pytest.mark.parametrize("solver", [InteriorPoint(tol=1e-8), ADMM(tol=1e-6)], ids=["ipm", "admm"])
 def test_solvers_agree_with_and_without_compaction(solver):
     rng = np.random.default_rng(3)
-    qps = [fx.wbc_level(rng, "reduced") for _ in range(48)]
+    qps = [fx.wbc_level(rng, "reduced") for _ in range(96)]  # compacted to 12 lanes
     batch = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *qps)
 
     def solve(compaction):
@@ -101,7 +103,7 @@ def test_solvers_agree_with_and_without_compaction(solver):
 
 def test_gradients_through_a_compacted_batch():
     rng = np.random.default_rng(4)
-    qps = [fx.wbc_level(rng, "reduced") for _ in range(40)]
+    qps = [fx.wbc_level(rng, "reduced") for _ in range(72)]  # compacted to 9 lanes
     batch = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *qps)
 
     def grad_q(compaction):

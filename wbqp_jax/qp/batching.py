@@ -5,10 +5,12 @@ carried along by a select. On the WBC cascade in float32 the iteration counts of
 of 7–9 and a tail to the cap of 20 (2–3 % of the lanes), so most of a batched solve is spent on lanes that
 are already done. Under `vmap` this loop runs the whole batch only while more than a fraction `keep` of
 the lanes are unfinished; then it gathers the unfinished lanes (padded with finished ones, which stay
-unchanged) into a batch of that fixed size, continues there, recursively, and scatters them back. Every
-lane takes exactly the iterations it would take in the plain loop, so the result is the plain loop's
-(to the round-off of batched kernels, which may differ with the batch size). Shapes stay static: the
-sub-batch size is `ceil(keep · batch)`, at least `min_lanes`; below `min_lanes` lanes the plain loop runs.
+unchanged) into a batch of that fixed size, continues there, recursively, and scatters them back. Each
+lane runs the same iterations as in the plain loop. The sub-batch is a separately compiled program, so
+its round-off can differ in the last bits: the float64 interior point returned identical torques on the
+WBC cascade, while float32 ADMM, whose adaptive ρ follows the residuals closely, ended a few lanes at
+other iteration counts (benchmarks/RESULTS.md, "Compaction"). Shapes stay static: the sub-batch size
+is `ceil(keep · batch)`; with fewer than `min_lanes` lanes in it, the plain loop runs.
 
 Without `vmap` it is `lax.while_loop`. Forward-mode derivatives (`jax.jvp` through the loop, used by
 nested differentiation of the solvers) are those of the plain loop.
@@ -25,8 +27,8 @@ from jax.extend import core as jax_core
 
 KEEP = 0.125
 """Default fraction of a batch below which the unfinished lanes continue in a batch of that size."""
-MIN_LANES = 32
-"""Batches of at most this many lanes run the plain vmapped loop (a gather costs more than it saves)."""
+MIN_LANES = 8
+"""The smallest sub-batch: a batch whose compacted size would be smaller runs the plain vmapped loop."""
 
 
 def while_loop(cond, body, init, *, keep: float = KEEP, min_lanes: int = MIN_LANES):

@@ -117,9 +117,10 @@ class InteriorPoint:
         interpreted and is slow). Same iterates up to rounding; its GPU speed is not yet measured.
       compaction: under `vmap`, once at most this fraction of the lanes is still iterating, the loop
         gathers them into a batch of that size and finishes there (recursively; `wbqp_jax.qp.batching`),
-        instead of running the whole batch until its slowest lane stops. Every lane takes the same
-        iterations; only the cost of the finished lanes goes. 0 turns it off. Batches of at most
-        `batching.MIN_LANES` (32) lanes, and solves without `vmap`, run the plain loop.
+        instead of running the whole batch until its slowest lane stops. Each lane runs the same
+        iterations (to round-off: the sub-batch is another compiled program); the finished lanes stop
+        costing. 0 turns it off. Solves without `vmap`, and batches whose compacted size would be under
+        `batching.MIN_LANES` (8) lanes, run the plain loop.
 
     float32 guarantees (tests/test_qp_float32.py): every matrix product runs at HIGHEST precision
     (TF32 on GPUs breaks the step), slacks and duals are floored at 1e-18, a lane that has converged
@@ -185,9 +186,10 @@ class ADMM:
         every lane pays it: ~5 % on WBC levels).
       compaction: under `vmap`, once at most this fraction of the lanes is still iterating (in blocks of `check_every`), the loop
         gathers them into a batch of that size and finishes there (recursively; `wbqp_jax.qp.batching`),
-        instead of running the whole batch until its slowest lane stops. Every lane takes the same
-        iterations; only the cost of the finished lanes goes. 0 turns it off. Batches of at most
-        `batching.MIN_LANES` (32) lanes, and solves without `vmap`, run the plain loop.
+        instead of running the whole batch until its slowest lane stops. Each lane runs the same
+        iterations (to round-off: the sub-batch is another compiled program); the finished lanes stop
+        costing. 0 turns it off. Solves without `vmap`, and batches whose compacted size would be under
+        `batching.MIN_LANES` (8) lanes, run the plain loop.
     """
 
     tol: float | None = None
