@@ -118,3 +118,16 @@ def test_compaction_setting_is_checked(bad):
     for cls in (InteriorPoint, ADMM):
         with pytest.raises(ValueError, match="compaction"):
             cls(compaction=bad)
+
+
+def test_partly_batched_problems_and_warm_starts():
+    # only q batched (P, A, C shared: unbatched constants of the loop), then only the warm start
+    qp = fx.wbc_level(np.random.default_rng(5), "reduced")
+    qs = jnp.asarray(qp.q) + 0.5 * jax.random.normal(jax.random.key(0), (96, qp.q.shape[0]))
+    starts = jax.jit(jax.vmap(lambda q: solve_qp(qp.replace(q=q))))(qs)
+    for run in (lambda s: jax.vmap(lambda q: solve_qp(qp.replace(q=q), s))(qs),
+                lambda s: jax.vmap(lambda w: solve_qp(qp, s, warm_start=w))(starts)):
+        on, off = (jax.jit(run, static_argnums=0)(InteriorPoint(compaction=c)) for c in (0.125, 0.0))
+        assert np.ptp(np.asarray(off.iterations)) > 0
+        np.testing.assert_array_equal(np.asarray(on.iterations), np.asarray(off.iterations))
+        np.testing.assert_allclose(np.asarray(on.x), np.asarray(off.x), rtol=1e-9, atol=1e-9)
