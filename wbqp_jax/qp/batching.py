@@ -9,8 +9,9 @@ unchanged) into a batch of that fixed size, continues there, recursively, and sc
 lane runs the same iterations as in the plain loop. The sub-batch is a separately compiled program, so
 its round-off can differ in the last bits: on the float32 WBC cascade 4 of 512 lanes moved by ≤ 2.3e-4
 N·m and one level took one iteration more, and float32 ADMM, whose adaptive ρ follows the residuals
-closely, ended a few lanes at other iteration counts (benchmarks/RESULTS.md, "Compaction"). Shapes stay static: the sub-batch size
-is `ceil(keep · batch)`; with fewer than `min_lanes` lanes in it, the plain loop runs.
+closely, ended a few lanes at other iteration counts (benchmarks/RESULTS.md, "Compaction"). Shapes
+stay static: the sub-batch size is `ceil(keep · batch)`; with fewer than `min_lanes` lanes in it, the
+plain loop runs.
 
 Without `vmap` it is `lax.while_loop`. Forward-mode derivatives (`jax.jvp` through the loop, used by
 nested differentiation of the solvers) are those of the plain loop.

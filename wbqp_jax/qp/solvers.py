@@ -184,12 +184,8 @@ class ADMM:
         equality-constrained QP they define (OSQP's polish); the result replaces the iterate, as
         `SOLVED`, only if it meets the tolerance. One n × n Cholesky per lane at the end (under `vmap`
         every lane pays it: ~5 % on WBC levels).
-      compaction: under `vmap`, once at most this fraction of the lanes is still iterating (in blocks of `check_every`), the loop
-        gathers them into a batch of that size and finishes there (recursively; `wbqp_jax.qp.batching`),
-        instead of running the whole batch until its slowest lane stops. Each lane runs the same
-        iterations (to round-off: the sub-batch is another compiled program); the finished lanes stop
-        costing. 0 turns it off. Solves without `vmap`, and batches whose compacted size would be under
-        `batching.MIN_LANES` (8) lanes, run the plain loop.
+      compaction: as `InteriorPoint.compaction`, in blocks of `check_every` iterations (ignored with
+        `fixed_iterations`, where every lane runs to the end).
     """
 
     tol: float | None = None
