@@ -5,6 +5,8 @@ closures, inside jit and scan, forward mode), the compacted program really gathe
 and both solvers give the same solutions and iteration counts with compaction on and off.
 """
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -57,7 +59,13 @@ def test_equals_the_plain_loop_lane_by_lane(rates):
 def test_inside_scan_and_under_forward_mode(rates):
     def cascade(loop):
         def run(a):
-            return lax.scan(lambda c, lim: (c + loop(a, lim, 1.0)[1], loop(a, lim, 1.0)[0]), 0, jnp.array([5.0, 20.0]))
+            def level(total, lim):  # one loop per scan step, as the hierarchy's levels
+                x, k = loop(a, lim, 1.0)
+                return total + k, x
+
+            total, xs = lax.scan(level, 0, jnp.array([5.0, 20.0]))
+            return xs, total
+
         return run
 
     _same(jax.jit(jax.vmap(cascade(compacting)))(rates), jax.jit(jax.vmap(cascade(plain)))(rates))
@@ -77,6 +85,10 @@ def test_the_vmapped_program_gathers_and_small_batches_do_not(rates):
     assert "sort" not in prims(56)  # it would have 7 < MIN_LANES
     off = jax.vmap(lambda a: batching.while_loop(lambda s: s < a, lambda s: s + 1.0, 0.0, keep=0.0))
     assert "sort" not in str(jax.make_jaxpr(off)(rates))
+    # keep near 1 on few lanes: 20 lanes compact to 19, whose sub-batch would be no smaller, so the plain
+    # loop runs there (it used to recurse without end)
+    near_one = jax.vmap(lambda a: _iterate(lambda c, b, i: batching.while_loop(c, b, i, keep=0.95), a, 10.0, 1.0))
+    _same(near_one(rates[:20]), jax.vmap(plain, in_axes=(0, None, None))(rates[:20], 10.0, 1.0))
     with pytest.raises(ValueError, match=r"keep must be in \[0, 1\)"):
         batching.while_loop(lambda s: s < 1, lambda s: s + 1, 0, keep=1.0)
 
@@ -88,7 +100,7 @@ def test_solvers_agree_with_and_without_compaction(solver):
     batch = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *qps)
 
     def solve(compaction):
-        s = solver.__class__(**{**solver.__dict__, "compaction": compaction})
+        s = dataclasses.replace(solver, compaction=compaction)
         return jax.jit(jax.vmap(lambda qp: solve_qp(qp, s)))(batch)
 
     on, off = solve(0.125), solve(0.0)

@@ -10,8 +10,8 @@ lane runs the same iterations as in the plain loop. The sub-batch is a separatel
 its round-off can differ in the last bits: on the float32 WBC cascade 4 of 512 lanes moved by ≤ 2.3e-4
 N·m and one level took one iteration more, and float32 ADMM, whose adaptive ρ follows the residuals
 closely, ended a few lanes at other iteration counts (benchmarks/RESULTS.md, "Compaction"). Shapes
-stay static: the sub-batch size is `ceil(keep · batch)`; with fewer than `min_lanes` lanes in it, the
-plain loop runs.
+stay static: the sub-batch size is `ceil(keep · batch)`; with fewer than `min_lanes` lanes in it, or
+no fewer than the batch, the plain loop runs.
 
 Without `vmap` it is `lax.while_loop`. Forward-mode derivatives (`jax.jvp` through the loop, used by
 nested differentiation of the solvers) are those of the plain loop.
@@ -63,15 +63,9 @@ def _closure_convert(fun, example):
     return fun_c, closed.consts
 
 
-def _plain(cond_c, body_c):
-    def run(cc, bc, st):
-        return lax.while_loop(lambda s: cond_c(s, *cc), lambda s: body_c(s, *bc), st)
-
-    return run
-
-
 def _compacting_loop(cond_c, body_c, keep, min_lanes):
-    plain = _plain(cond_c, body_c)
+    def plain(cc, bc, st):
+        return lax.while_loop(lambda s: cond_c(s, *cc), lambda s: body_c(s, *bc), st)
 
     @jax.custom_jvp
     @jax.custom_batching.custom_vmap
@@ -91,29 +85,32 @@ def _compacting_loop(cond_c, body_c, keep, min_lanes):
         vcond = jax.vmap(lambda s, c: cond_c(s, *c), in_axes=(0, axes(cc_b)))
         vbody = jax.vmap(lambda s, c: body_c(s, *c), in_axes=(0, axes(bc_b)))
 
-        def step(s):  # one iteration of the lanes still running; the others keep their state
-            run = vcond(s, cc)
+        def step(carry):  # one iteration of the lanes still running; the others keep their state
+            s, run = carry
             new = vbody(s, bc)
-            return jax.tree_util.tree_map(lambda a, b: jnp.where(_lanes(run, a), a, b), new, s)
+            s = jax.tree_util.tree_map(lambda a, b: jnp.where(_lanes(run, a), a, b), new, s)
+            return s, vcond(s, cc)
 
+        all_batched = lambda tree: jax.tree_util.tree_map(lambda _: True, tree)  # noqa: E731
+        carry = (st, vcond(st, cc))
         sub = math.ceil(keep * n)
-        if n <= min_lanes or sub < min_lanes:
-            out = lax.while_loop(lambda s: jnp.any(vcond(s, cc)), step, st)
-            return out, jax.tree_util.tree_map(lambda _: True, out)
+        if sub < min_lanes or sub >= n:  # too small to gain, or no smaller (keep near 1 on few lanes)
+            out, _ = lax.while_loop(lambda c: jnp.any(c[1]), step, carry)
+            return out, all_batched(out)
 
-        out = lax.while_loop(lambda s: jnp.sum(vcond(s, cc)) > sub, step, st)
+        out, run = lax.while_loop(lambda c: jnp.sum(c[1]) > sub, step, carry)
 
         def finish(s):
             # the unfinished lanes first (a stable sort), padded with finished ones, which stay put
-            idx = jnp.argsort(~vcond(s, cc), stable=True)[:sub]
+            idx = jnp.argsort(~run, stable=True)[:sub]
             take = lambda tree, flags: jax.tree_util.tree_map(  # noqa: E731
                 lambda a, b: a[idx] if b else a, tree, flags)
             done = jax.vmap(loop, in_axes=(axes(cc_b), axes(bc_b), 0))(take(cc, cc_b), take(bc, bc_b),
                                                                          jax.tree_util.tree_map(lambda a: a[idx], s))
             return jax.tree_util.tree_map(lambda a, d: a.at[idx].set(d), s, done)
 
-        out = lax.cond(jnp.any(vcond(out, cc)), finish, lambda s: s, out)
-        return out, jax.tree_util.tree_map(lambda _: True, out)
+        out = lax.cond(jnp.any(run), finish, lambda s: s, out)
+        return out, all_batched(out)
 
     return loop
 
@@ -121,4 +118,3 @@ def _compacting_loop(cond_c, body_c, keep, min_lanes):
 def _lanes(run, a):
     """`run` (n,) broadcast against a batched leaf `a` (n, ...)."""
     return run.reshape(run.shape + (1,) * (a.ndim - 1))
-
