@@ -196,8 +196,8 @@ def frame(robot: Robot, name: str | int | Support, pos=None) -> Frame:
             return frame(robot, sup, pos)
     raise ValueError(f"unknown frame {name!r}: not a body, site or support; valid bodies: "
                      f"{_names(mm, mujoco.mjtObj.mjOBJ_BODY, mm.nbody)}; "
-                     f"valid sites: {_names(mm, mujoco.mjtObj.mjOBJ_SITE, mm.nsite)}; supports: {[sp.name for sp in robot.supports]}; "
-                     "a body without a name is reached by its id")
+                     f"valid sites: {_names(mm, mujoco.mjtObj.mjOBJ_SITE, mm.nsite)}; "
+                     f"supports: {[sp.name for sp in robot.supports]}; a body without a name is reached by its id")
 
 
 def frame_kinematics(robot: Robot, m: mjx.Model, d: mjx.Data, f: Frame) -> FrameKinematics:

@@ -1,3 +1,7 @@
+"""Compaction on/off: are the float32 cascade torques and a float32 QP batch identical? (batch 512 / 256)
+
+    python benchmarks/results/compaction_1220/identity_check.py
+"""
 import sys
 sys.path.insert(0, "benchmarks")
 import numpy as np, jax, jax.numpy as jnp
