@@ -4,6 +4,7 @@ Registered ids (importing `envs` registers them)::
 
     wbqp/HumanoidBalance-v0     balance under random pushes, actions = QP task-target offsets
     wbqp/HumanoidBalancePD-v0   balance under random pushes, actions = joint-position offsets (PD)
+    wbqp/HumanoidBalanceStep-v0 balance under random pushes, QP actions plus capture steps (envs.stepping)
     wbqp/HumanoidWalk-v0        track a commanded base velocity, QP actions
     wbqp/HumanoidWalkPD-v0      track a commanded base velocity, joint-PD actions
 
@@ -37,6 +38,8 @@ from envs.config import (
 ENV_CONFIGS: dict[str, EnvConfig] = {
     "wbqp/HumanoidBalance-v0": EnvConfig(task=Task.BALANCE, action=ActionKind.QP),
     "wbqp/HumanoidBalancePD-v0": EnvConfig(task=Task.BALANCE, action=ActionKind.JOINT_PD),
+    "wbqp/HumanoidBalanceStep-v0": EnvConfig(task=Task.BALANCE, action=ActionKind.QP,
+                                             qp=QPActionConfig(stepping=True)),
     "wbqp/HumanoidWalk-v0": EnvConfig(task=Task.WALK, action=ActionKind.QP, push=PushConfig(enabled=False)),
     "wbqp/HumanoidWalkPD-v0": EnvConfig(task=Task.WALK, action=ActionKind.JOINT_PD, push=PushConfig(enabled=False)),
 }

@@ -136,6 +136,26 @@ class QPActionConfig:
     com_scale: float = 2.0
     torso_scale: float = 4.0
     foot_scale: float = 5.0
+    stepping: bool = False
+    """Balance only: add capture-step actions (`envs.stepping`): per support a trigger and a 2-D landing
+    offset, so a policy can step out of a push the feet alone cannot hold."""
+    step_time: float = 0.3
+    """Swing duration of a capture step, s."""
+    step_height: float = 0.05
+    """Swing-foot lift at mid-swing, m."""
+    step_gain: float = 1.6
+    """Default landing: the foot moves by this multiple of the capture point's offset from the COM
+    reference at lift (1.0 recovers 35 N·s forward pushes, but not backward ones; 1.6 both)."""
+    step_land_scale: float = 0.15
+    """Landing offset per unit landing action, m."""
+    step_max: float = 0.45
+    """Largest horizontal step, m."""
+
+    def __post_init__(self) -> None:
+        if self.stepping and not (self.step_time > 0 and self.step_height >= 0 and self.step_max > 0
+                                  and self.step_land_scale >= 0):
+            raise ValueError("stepping needs step_time > 0, step_height >= 0, step_max > 0, step_land_scale >= 0, "
+                             f"got {self.step_time}, {self.step_height}, {self.step_max}, {self.step_land_scale}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,0 +1,126 @@
+"""Capture steps: a policy-triggered single step of one foot, as part of the QP action layer.
+
+The standing targets can only move the centre of pressure inside the feet (ankle strategy) and spin the
+upper body (hip strategy); a push whose capture point leaves the feet needs a step. This primitive lets a
+policy take one: per support i, a trigger a_trig_i and a landing offset a_land_i (2-D), all in [-1, 1].
+
+    trigger   support i lifts when a_trig_i > TRIGGER (0.5) and no step is under way (the larger
+              trigger wins if both fire); a = 0 never steps, so the zero action stays the scripted
+              standing controller.
+    landing   frozen at lift:  p_land = p_i + clip‖·‖(k_step (ξ − c_ref) + s_land a_land_i, r_max),
+              p_i the foot's current reference, ξ = c + ċ/ω the measured capture point (DCM) and c_ref
+              the COM reference, all horizontal; k_step > 1 because the capture point keeps running
+              away during the swing (measured: `benchmarks/RESULTS.md`, "Capture steps").
+    swing     `step_time` s of a min-jerk path from p_i to p_land with a vertical bump of `step_height` m
+              (the walking reference's profile); support i is unloaded meanwhile. The COM reference moves
+              to the new feet's midpoint (plus the standing COM offset) at lift, so the capture-point
+              `Balance` law drives the COM over the new support polygon.
+    after     the foot's reference stays at p_land and the support is loaded again; another step may
+              follow.
+
+`StepState` is the carried pytree; `advance` is pure and jittable (vmap it with the env).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from wbqp_jax._pytree import pytree_dataclass
+from wbqp_jax.control.references import Reference, StandingGeometry
+
+TRIGGER = 0.5
+"""A support lifts when its trigger action exceeds this (exploration noise of std ≈ 0.2 crosses it on
+about 1 % of the ticks: steps are tried, quiet standing is not disturbed)."""
+
+
+@pytree_dataclass
+class StepState:
+    """Feet references (N_S, 2) xy; the swinging support (−1: none); lift time (s); swing start and
+    landing xy (2,)."""
+
+    feet_xy: jax.Array
+    swing: jax.Array
+    t_lift: jax.Array
+    start: jax.Array
+    land: jax.Array
+
+
+def init_state(geo: StandingGeometry, dtype) -> StepState:
+    feet = jnp.asarray(geo.feet[:, :2], dtype)
+    return StepState(feet_xy=feet, swing=jnp.asarray(-1, jnp.int32), t_lift=jnp.zeros((), dtype),
+                     start=jnp.zeros(2, dtype), land=jnp.zeros(2, dtype))
+
+
+def _clip_norm(v: jax.Array, r: float) -> jax.Array:
+    n = jnp.linalg.norm(v)
+    return v * jnp.minimum(1.0, r / jnp.maximum(n, 1e-9))
+
+
+def com_offset(geo: StandingGeometry) -> np.ndarray:
+    """Standing COM xy relative to the feet's midpoint."""
+    return geo.com[:2] - geo.feet[:, :2].mean(0)
+
+
+def advance(state: StepState, t: jax.Array, xi: jax.Array, trigger: jax.Array, land_action: jax.Array, *,
+            geo: StandingGeometry, step_time: float, gain: float, land_scale: float, max_step: float,
+            ) -> StepState:
+    """The step state for the tick at time `t`: land a finished swing, then start one if triggered.
+
+    `xi` (2,) the measured capture point; `trigger` (N_S,) and `land_action` (N_S, 2) the actions.
+    """
+    dt = state.feet_xy.dtype
+    t = jnp.asarray(t, dt)
+    swinging = state.swing >= 0
+    landed = swinging & (t - state.t_lift >= step_time)
+    idx = jnp.arange(state.feet_xy.shape[0])
+    feet = jnp.where(landed & (idx == state.swing)[:, None], state.land[None, :], state.feet_xy)
+    swing = jnp.where(landed, -1, state.swing)
+    # start a step
+    i = jnp.argmax(trigger)
+    fire = (swing < 0) & (trigger[i] > TRIGGER)
+    c_ref = feet.mean(0) + jnp.asarray(com_offset(geo), dt)
+    reach = gain * (xi.astype(dt) - c_ref) + land_scale * land_action[i].astype(dt)
+    land = feet[i] + _clip_norm(reach, max_step)
+    return StepState(
+        feet_xy=feet,
+        swing=jnp.where(fire, i, swing).astype(jnp.int32),
+        t_lift=jnp.where(fire, t, state.t_lift),
+        start=jnp.where(fire, feet[i], state.start),
+        land=jnp.where(fire, land, state.land),
+    )
+
+
+def reference(state: StepState, t: jax.Array, ref0: Reference, *, geo: StandingGeometry, step_time: float,
+              height: float) -> Reference:
+    """The standing reference `ref0` (one tick) with the feet, contacts and COM of `state` at time `t`."""
+    dt = state.feet_xy.dtype
+    swinging = state.swing >= 0
+    idx = jnp.arange(state.feet_xy.shape[0])
+    is_swing = swinging & (idx == state.swing)  # (N_S,)
+    tau = jnp.clip((jnp.asarray(t, dt) - state.t_lift) / step_time, 0.0, 1.0)
+    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
+    ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / step_time
+    dds = (60 * tau - 180 * tau**2 + 120 * tau**3) / step_time**2
+    delta = state.land - state.start
+    bump = 64 * tau**3 * (1 - tau) ** 3
+    dbump = 64 * (3 * tau**2 * (1 - tau) ** 3 - 3 * tau**3 * (1 - tau) ** 2) / step_time
+    ddbump = 64 * (6 * tau * (1 - tau) ** 3 - 18 * tau**2 * (1 - tau) ** 2 + 6 * tau**3 * (1 - tau)) / step_time**2
+    z0 = jnp.asarray(geo.feet[:, 2], dt)
+    swing_pos = jnp.concatenate([state.start + s * delta, jnp.zeros(1, dt)])
+    swing_vel = jnp.concatenate([ds * delta, height * dbump[None]])
+    swing_acc = jnp.concatenate([dds * delta, height * ddbump[None]])
+    w = is_swing[:, None]
+    feet = jnp.concatenate([state.feet_xy, z0[:, None]], axis=1)
+    feet = jnp.where(w, feet.at[:, :2].set(swing_pos[None, :2]).at[:, 2].add(height * bump), feet)
+    feet_vel = jnp.where(w, swing_vel[None, :], 0.0)
+    feet_acc = jnp.where(w, swing_acc[None, :], 0.0)
+    # the COM goes over the support polygon the step makes
+    target_feet = jnp.where(w, state.land[None, :], state.feet_xy)
+    com_xy = target_feet.mean(0) + jnp.asarray(com_offset(geo), dt)
+    com = jnp.asarray(ref0.com, dt).at[:2].set(com_xy)
+    contact = jnp.where(is_swing, 0.0, jnp.asarray(ref0.contact, dt))
+    return ref0.replace(com=com, com_vel=jnp.zeros(3, dt), com_acc=jnp.zeros(3, dt), feet=feet,
+                        feet_vel=feet_vel, feet_acc=feet_acc, contact=contact,
+                        sense_contact=jnp.zeros_like(contact))
