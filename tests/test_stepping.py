@@ -94,3 +94,38 @@ def test_stepping_layer_layout_and_bad_configs():
         QPLayer(humanoid_robot(), QPActionConfig(stepping=True), Task.WALK)
     with pytest.raises(ValueError, match="step_time"):
         QPActionConfig(stepping=True, step_time=0.0)
+
+
+@pytest.fixture(scope="module")
+def step_fns():
+    import dataclasses
+
+    from envs.factory import compiled
+    from tests._env_fixtures import TINY_QP
+
+    return compiled(TINY_QP), compiled(dataclasses.replace(TINY_QP, qp=QPActionConfig(stepping=True)))
+
+
+def test_stepping_env_at_zero_action_is_the_balance_env(step_fns):
+    plain, step = step_fns
+    s0, s1 = plain.reset(jax.random.PRNGKey(3)), step.reset(jax.random.PRNGKey(3))
+    for _ in range(8):
+        s0, s1 = plain.step(s0, jnp.zeros(9)), step.step(s1, jnp.zeros(15))
+        assert int(s1.info["layer"].step.swing) == -1
+    # the same controller on the same reference; only the compiled programs differ
+    np.testing.assert_allclose(np.asarray(s1.data.qpos), np.asarray(s0.data.qpos), atol=1e-6)
+
+
+def test_a_trigger_lifts_that_foot_in_the_simulation(step_fns):
+    _, step = step_fns
+    env = step.env
+    foot = env.robot.robot.support_body_ids[0]
+    s = step.reset(jax.random.PRNGKey(3))
+    z0 = float(s.data.xpos[foot, 2])
+    s = step.step(s, jnp.zeros(15).at[9].set(1.0))
+    assert int(s.info["layer"].step.swing) == 0
+    for _ in range(9):  # 0.1 s of the 0.3 s swing: the reference is 3.5 cm up at τ = 1/3
+        s = step.step(s, jnp.zeros(15))
+        assert float(s.info["qp_failed"]) == 0.0
+    assert float(s.data.xpos[foot, 2]) - z0 > 0.01
+    assert float(s.info["layer"].step.swing) == 0
