@@ -150,12 +150,18 @@ class QPActionConfig:
     """Landing offset per unit landing action, m."""
     step_max: float = 0.45
     """Largest horizontal step, m."""
+    step_gate: float = 0.05
+    """A step can only start while the capture point is farther than this from the COM reference, m
+    (a 20 N·s push moves it ≈ 0.12 m): exploration noise on the triggers then tries steps after pushes,
+    where they matter, instead of tripping a quietly standing robot (measured: with no gate, noise of
+    σ = 0.22 kept ≈ 40 % of 128 envs in a swing and felled them without any push)."""
 
     def __post_init__(self) -> None:
         if self.stepping and not (self.step_time > 0 and self.step_height >= 0 and self.step_max > 0
-                                  and self.step_land_scale >= 0):
+                                  and self.step_land_scale >= 0 and self.step_gate >= 0):
             raise ValueError("stepping needs step_time > 0, step_height >= 0, step_max > 0, step_land_scale >= 0, "
-                             f"got {self.step_time}, {self.step_height}, {self.step_max}, {self.step_land_scale}")
+                             f"step_gate >= 0, got {self.step_time}, {self.step_height}, {self.step_max}, "
+                             f"{self.step_land_scale}, {self.step_gate}")
 
 
 @dataclasses.dataclass(frozen=True)

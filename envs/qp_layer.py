@@ -23,7 +23,8 @@ For walking the scripted COM reference moves at the commanded planar velocity (c
 choose the contact state: support i is loaded when a_contact_i > −0.5 (so a = 0 keeps both feet down),
 otherwise it swings with its 6-D target offset `s_foot · a_foot_i` (m/s² and rad/s², rows [angular; linear]).
 With `stepping`, the trigger and landing actions drive `envs.stepping` (a trigger above 0.5 lifts that foot
-for one capture step toward the measured capture point plus the landing offset), whose feet, contacts and
+for one capture step toward the measured capture point plus the landing offset, while a push has moved that
+point more than `step_gate` from the COM reference), whose feet, contacts and
 COM replace the standing reference's; a = 0 still never steps.
 
 `qp_status` is the largest `Status` code over the levels (0: every level solved); `qp_failed` is the
@@ -111,7 +112,7 @@ class QPLayer:
         state = stepping.advance(state, d.time, self._capture_point(d), action[self.slices["trigger"]],
                                  action[self.slices["landing"]].reshape(n_s, 2), geo=self.geo,
                                  step_time=cfg.step_time, gain=cfg.step_gain, land_scale=cfg.step_land_scale,
-                                 max_step=cfg.step_max)
+                                 max_step=cfg.step_max, gate=cfg.step_gate)
         ref = stepping.reference(state, d.time, self.ref0, geo=self.geo, step_time=cfg.step_time,
                                  height=cfg.step_height)
         return state, ref

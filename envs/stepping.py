@@ -4,8 +4,9 @@ The standing targets can only move the centre of pressure inside the feet (ankle
 upper body (hip strategy); a push whose capture point leaves the feet needs a step. This primitive lets a
 policy take one: per support i, a trigger a_trig_i and a landing offset a_land_i (2-D), all in [-1, 1].
 
-    trigger   support i lifts when a_trig_i > TRIGGER (0.5) and no step is under way (the larger
-              trigger wins if both fire); a = 0 never steps, so the zero action stays the scripted
+    trigger   support i lifts when a_trig_i > TRIGGER (0.5), no step is under way (the larger trigger
+              wins if both fire) and the capture point is more than `gate` m from the COM reference
+              (a push is under way); a = 0 never steps, so the zero action stays the scripted
               standing controller.
     landing   frozen at lift:  p_land = p_i + clip‖·‖(k_step (ξ − c_ref) + s_land a_land_i, r_max),
               p_i the foot's current reference, ξ = c + ċ/ω the measured capture point (DCM) and c_ref
@@ -65,7 +66,7 @@ def com_offset(geo: StandingGeometry) -> np.ndarray:
 
 def advance(state: StepState, t: jax.Array, xi: jax.Array, trigger: jax.Array, land_action: jax.Array, *,
             geo: StandingGeometry, step_time: float, gain: float, land_scale: float, max_step: float,
-            ) -> StepState:
+            gate: float = 0.0) -> StepState:
     """The step state for the tick at time `t`: land a finished swing, then start one if triggered.
 
     `xi` (2,) the measured capture point; `trigger` (N_S,) and `land_action` (N_S, 2) the actions.
@@ -79,9 +80,10 @@ def advance(state: StepState, t: jax.Array, xi: jax.Array, trigger: jax.Array, l
     swing = jnp.where(landed, -1, state.swing)
     # start a step
     i = jnp.argmax(trigger)
-    fire = (swing < 0) & (trigger[i] > TRIGGER)
     c_ref = feet.mean(0) + jnp.asarray(com_offset(geo), dt)
-    reach = gain * (xi.astype(dt) - c_ref) + land_scale * land_action[i].astype(dt)
+    error = xi.astype(dt) - c_ref
+    fire = (swing < 0) & (trigger[i] > TRIGGER) & (jnp.linalg.norm(error) > gate)
+    reach = gain * error + land_scale * land_action[i].astype(dt)
     land = feet[i] + _clip_norm(reach, max_step)
     return StepState(
         feet_xy=feet,

@@ -53,6 +53,12 @@ def test_trigger_lifts_the_larger_foot_toward_the_capture_point():
     np.testing.assert_allclose(np.asarray(done.feet_xy[0]), GEO.feet[0, :2])
     again = _advance(done, 0.95, xi, [0.7, 0.0])
     assert int(again.swing) == 0
+    # the gate: no step while the capture point is within `gate` of the COM reference
+    gated = stepping.advance(s0, jnp.asarray(0.6), jnp.asarray(xi), jnp.asarray([1.0, 0.0]), jnp.zeros((2, 2)),
+                             **KW, gate=0.11)
+    assert int(gated.swing) == -1
+    assert int(stepping.advance(s0, jnp.asarray(0.6), jnp.asarray(xi), jnp.asarray([1.0, 0.0]), jnp.zeros((2, 2)),
+                                **KW, gate=0.09).swing) == 0
 
 
 def test_swing_reference_is_a_smooth_lift_and_moves_the_com_over_the_new_support():
@@ -94,6 +100,8 @@ def test_stepping_layer_layout_and_bad_configs():
         QPLayer(humanoid_robot(), QPActionConfig(stepping=True), Task.WALK)
     with pytest.raises(ValueError, match="step_time"):
         QPActionConfig(stepping=True, step_time=0.0)
+    with pytest.raises(ValueError, match="step_gate"):
+        QPActionConfig(stepping=True, step_gate=-1.0)
 
 
 @pytest.fixture(scope="module")
@@ -103,7 +111,8 @@ def step_fns():
     from envs.factory import compiled
     from tests._env_fixtures import TINY_QP
 
-    return compiled(TINY_QP), compiled(dataclasses.replace(TINY_QP, qp=QPActionConfig(stepping=True)))
+    # no gate: the trigger test steps from quiet standing
+    return compiled(TINY_QP), compiled(dataclasses.replace(TINY_QP, qp=QPActionConfig(stepping=True, step_gate=0.0)))
 
 
 def test_stepping_env_at_zero_action_is_the_balance_env(step_fns):
