@@ -138,3 +138,22 @@ def test_a_trigger_lifts_that_foot_in_the_simulation(step_fns):
         assert float(s.info["qp_failed"]) == 0.0
     assert float(s.data.xpos[foot, 2]) - z0 > 0.01
     assert float(s.info["layer"].step.swing) == 0
+
+
+def test_step_reflex_triggers_the_foot_away_from_the_motion():
+    from train.evaluate import load_policy
+
+    layout = {"com": (0, 3, 2.0), "pelvis": (3, 3, 4.0), "torso": (6, 3, 4.0), "trigger": (9, 2, np.nan),
+              "landing": (11, 4, 0.15)}
+    policy = load_policy("step_reflex", 15, layout)
+    obs = np.zeros((3, 40), np.float32)
+    obs[0, 4:6] = [0.5, 0.2]  # moving forward and toward +y: the right foot crosses
+    obs[1, 4:6] = [0.0, -0.4]  # toward −y: the left foot
+    obs[2, 4:6] = [0.1, 0.1]  # slow: no step
+    a = policy(obs)
+    assert a.shape == (3, 15) and a.dtype == np.float32
+    np.testing.assert_array_equal(np.flatnonzero(a[0]), [10])
+    np.testing.assert_array_equal(np.flatnonzero(a[1]), [9])
+    assert not a[2].any()
+    with pytest.raises(ValueError, match="capture steps"):
+        load_policy("step_reflex", 9, {"com": (0, 3, 2.0)})

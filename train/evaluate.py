@@ -8,7 +8,8 @@ Protocol (paired: every policy sees the same episodes): `--episodes` lanes, one 
 direction, for 0.1 s, with an impulse uniform in [0, `--impulse-max`] N·s; it succeeds when the robot
 has not fallen after `--episode-length` policy steps. Success rates are binned by impulse.
 `scripted` means the zero action: over the QP layer that is exactly the closed-loop controller's
-scripted standing targets; over joint PD, the standing pose.
+scripted standing targets; over joint PD, the standing pose. `step_reflex` (stepping envs) is a scripted
+capture-step rule (`step_reflex`), the reference a trained stepping policy should also be measured against.
 
 Two engines give the same episodes and records (tested lane by lane): `device` runs each policy's whole
 sweep as one jitted program (`run_episodes_on_device`: reset, `lax.scan` of the env step, the bookkeeping;
@@ -88,10 +89,41 @@ def check_action_shape(shape: tuple, action_size: int, what: str) -> None:
         raise ValueError(f"{what}: policy has {tuple(shape)} actions, env has {action_size}")
 
 
-def load_policy(spec: str, action_size: int) -> Policy:
-    """`scripted` (zero action), an SB3 PPO `.zip`, or pure-JAX PPO `params.pkl` (mean actions, clipped)."""
+REFLEX_SPEED = 0.3
+"""`step_reflex` steps while the base moves faster than this, m/s (quiet standing: < 0.05; 20 N·s: ≈ 0.4)."""
+
+V_BODY = slice(4, 7)
+"""The base linear velocity (base frame) in the env's observation (`envs.core.HumanoidEnv`)."""
+
+
+def step_reflex(layout: dict, action_size: int, speed: float = REFLEX_SPEED) -> Policy:
+    """A scripted capture-step rule for `wbqp/HumanoidBalanceStep-v0`, a reference for trained policies:
+    while the base moves faster than `speed` m/s horizontally, trigger the foot on the side away from the
+    motion (left foot when moving toward −y, right foot toward +y: a crossover of the unloaded foot) with
+    the default landing; the layer's gate and its one-step-at-a-time rule do the rest."""
+    if "trigger" not in layout:
+        raise ValueError("step_reflex needs an env with capture steps (e.g. wbqp/HumanoidBalanceStep-v0), "
+                         f"this one's actions are {list(layout)}")
+    first = layout["trigger"][0]
+
+    def policy(obs: np.ndarray) -> np.ndarray:
+        v = obs[:, V_BODY]
+        a = np.zeros((obs.shape[0], action_size), np.float32)
+        fire = np.hypot(v[:, 0], v[:, 1]) > speed
+        foot = (v[:, 1] > 0).astype(int)  # 0: left (support 0), 1: right
+        a[np.flatnonzero(fire), first + foot[fire]] = 1.0
+        return a
+
+    return policy
+
+
+def load_policy(spec: str, action_size: int, layout: dict | None = None) -> Policy:
+    """`scripted` (zero action), `step_reflex` (`step_reflex`, needs the action `layout` of a stepping env),
+    an SB3 PPO `.zip`, or pure-JAX PPO `params.pkl` (mean actions, clipped)."""
     if spec == "scripted":
         return lambda obs: np.zeros((obs.shape[0], action_size), np.float32)
+    if spec == "step_reflex":
+        return step_reflex(layout or {}, action_size)
     if spec.endswith(".pkl"):
         from train.jax_ppo import deterministic_policy, load_params
 
@@ -322,7 +354,8 @@ def plot(summaries: dict[str, dict], cfg: EvalConfig, path: Path) -> None:
 def main(argv: list[str] | None = None) -> None:
     d = EvalConfig()
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--model", required=True, help="SB3 .zip, pure-JAX params .pkl, or 'scripted' (zero action)")
+    ap.add_argument("--model", required=True, help="SB3 .zip, pure-JAX params .pkl, 'scripted' (zero action) or "
+                    "'step_reflex' (a scripted capture-step rule, stepping envs only)")
     ap.add_argument("--baseline", action="append", default=[], help="more policies to compare (e.g. scripted)")
     ap.add_argument("--env", default=d.env_id)
     ap.add_argument("--episodes", type=int, default=d.episodes)
@@ -366,7 +399,8 @@ def main(argv: list[str] | None = None) -> None:
             res = run_episodes_on_device(cfg, template if scripted else loaded[spec], scripted=scripted,
                                          record_lane0=record, seeds=a.seeds)
         else:
-            res = run_episodes(cfg, load_policy(spec, core.action_size), record_lane0=record, seeds=a.seeds)
+            layout = core.layer.describe() if hasattr(core.layer, "describe") else {}
+            res = run_episodes(cfg, load_policy(spec, core.action_size, layout), record_lane0=record, seeds=a.seeds)
         lane0 = res.pop("lane0_qpos")
         summaries[name] = summarize(res, cfg)
         report["policies"][name] = {"spec": spec, "summary": summaries[name], "episodes": res}
