@@ -150,6 +150,10 @@ class QPActionConfig:
     """Landing offset per unit landing action, m."""
     step_max: float = 0.45
     """Largest horizontal step, m."""
+    step_retarget: float = 0.5
+    """The landing follows the capture point (and the landing action) for this fraction of the swing,
+    then is frozen (0: frozen at lift). Measured: with landings frozen at lift, a step rule that lifted
+    as soon as the base moved at 0.3 m/s, mid-push, did no better than the standing targets."""
     step_gate: float = 0.05
     """A step can only start while the capture point is farther than this from the COM reference, m
     (a 20 N·s push moves it ≈ 0.12 m): exploration noise on the triggers then tries steps after pushes,
@@ -158,10 +162,11 @@ class QPActionConfig:
 
     def __post_init__(self) -> None:
         if self.stepping and not (self.step_time > 0 and self.step_height >= 0 and self.step_max > 0
-                                  and self.step_land_scale >= 0 and self.step_gate >= 0):
+                                  and self.step_land_scale >= 0 and self.step_gate >= 0
+                                  and 0 <= self.step_retarget <= 1):
             raise ValueError("stepping needs step_time > 0, step_height >= 0, step_max > 0, step_land_scale >= 0, "
-                             f"step_gate >= 0, got {self.step_time}, {self.step_height}, {self.step_max}, "
-                             f"{self.step_land_scale}, {self.step_gate}")
+                             f"step_gate >= 0, 0 <= step_retarget <= 1, got {self.step_time}, {self.step_height}, "
+                             f"{self.step_max}, {self.step_land_scale}, {self.step_gate}, {self.step_retarget}")
 
 
 @dataclasses.dataclass(frozen=True)

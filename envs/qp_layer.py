@@ -112,7 +112,8 @@ class QPLayer:
         state = stepping.advance(state, d.time, self._capture_point(d), action[self.slices["trigger"]],
                                  action[self.slices["landing"]].reshape(n_s, 2), geo=self.geo,
                                  step_time=cfg.step_time, gain=cfg.step_gain, land_scale=cfg.step_land_scale,
-                                 max_step=cfg.step_max, gate=cfg.step_gate)
+                                 max_step=cfg.step_max, gate=cfg.step_gate,
+                                 retarget=cfg.step_retarget)
         ref = stepping.reference(state, d.time, self.ref0, geo=self.geo, step_time=cfg.step_time,
                                  height=cfg.step_height)
         return state, ref

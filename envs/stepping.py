@@ -8,10 +8,13 @@ policy take one: per support i, a trigger a_trig_i and a landing offset a_land_i
               wins if both fire) and the capture point is more than `gate` m from the COM reference
               (a push is under way); a = 0 never steps, so the zero action stays the scripted
               standing controller.
-    landing   frozen at lift:  p_land = p_i + clip‖·‖(k_step (ξ − c_ref) + s_land a_land_i, r_max),
-              p_i the foot's current reference, ξ = c + ċ/ω the measured capture point (DCM) and c_ref
-              the COM reference, all horizontal; k_step > 1 because the capture point keeps running
-              away during the swing (measured: `benchmarks/RESULTS.md`, "Capture steps").
+    landing   p_land = p_i + clip‖·‖(k_step (ξ − c_ref) + s_land a_land_i, r_max), p_i the foot's
+              reference before the step, ξ = c + ċ/ω the measured capture point (DCM) and c_ref the COM
+              reference, all horizontal; k_step > 1 because the capture point keeps running away during
+              the swing (measured: `benchmarks/RESULTS.md`, "Capture steps"). It is re-evaluated every
+              tick of the first `retarget` fraction of the swing, then frozen: a step lifted while the
+              push is still accelerating the robot lands where the capture point ends up, not where it
+              was at lift.
     swing     `step_time` s of a min-jerk path from p_i to p_land with a vertical bump of `step_height` m
               (the walking reference's profile); support i is unloaded meanwhile. The COM reference moves
               to the new feet's midpoint (plus the standing COM offset) at lift, so the capture-point
@@ -66,7 +69,7 @@ def com_offset(geo: StandingGeometry) -> np.ndarray:
 
 def advance(state: StepState, t: jax.Array, xi: jax.Array, trigger: jax.Array, land_action: jax.Array, *,
             geo: StandingGeometry, step_time: float, gain: float, land_scale: float, max_step: float,
-            gate: float = 0.0) -> StepState:
+            gate: float = 0.0, retarget: float = 0.0) -> StepState:
     """The step state for the tick at time `t`: land a finished swing, then start one if triggered.
 
     `xi` (2,) the measured capture point; `trigger` (N_S,) and `land_action` (N_S, 2) the actions.
@@ -78,19 +81,23 @@ def advance(state: StepState, t: jax.Array, xi: jax.Array, trigger: jax.Array, l
     idx = jnp.arange(state.feet_xy.shape[0])
     feet = jnp.where(landed & (idx == state.swing)[:, None], state.land[None, :], state.feet_xy)
     swing = jnp.where(landed, -1, state.swing)
-    # start a step
-    i = jnp.argmax(trigger)
-    c_ref = feet.mean(0) + jnp.asarray(com_offset(geo), dt)
+    c_ref = feet.mean(0) + jnp.asarray(com_offset(geo), dt)  # during a swing: the reference before the step
     error = xi.astype(dt) - c_ref
+
+    def landing(i):
+        return feet[i] + _clip_norm(gain * error + land_scale * land_action[i].astype(dt), max_step)
+
+    # start a step, or follow the capture point early in one
+    i = jnp.argmax(trigger)
     fire = (swing < 0) & (trigger[i] > TRIGGER) & (jnp.linalg.norm(error) > gate)
-    reach = gain * error + land_scale * land_action[i].astype(dt)
-    land = feet[i] + _clip_norm(reach, max_step)
+    follow = (swing >= 0) & (t - state.t_lift < retarget * step_time)
+    land = jnp.where(fire, landing(i), jnp.where(follow, landing(jnp.maximum(swing, 0)), state.land))
     return StepState(
         feet_xy=feet,
         swing=jnp.where(fire, i, swing).astype(jnp.int32),
         t_lift=jnp.where(fire, t, state.t_lift),
         start=jnp.where(fire, feet[i], state.start),
-        land=jnp.where(fire, land, state.land),
+        land=land,
     )
 
 

@@ -53,6 +53,14 @@ def test_trigger_lifts_the_larger_foot_toward_the_capture_point():
     np.testing.assert_allclose(np.asarray(done.feet_xy[0]), GEO.feet[0, :2])
     again = _advance(done, 0.95, xi, [0.7, 0.0])
     assert int(again.swing) == 0
+    # retargeting: early in the swing the landing follows the capture point, later it is frozen
+    moved = xi + np.array([0.05, 0.0])
+    early = stepping.advance(s, jnp.asarray(0.7), jnp.asarray(moved), jnp.zeros(2), jnp.asarray([[0.0, 0.0], [0.0, 1.0]]),
+                             **KW, retarget=0.5)
+    np.testing.assert_allclose(np.asarray(early.land), expect + 1.6 * np.array([0.05, 0.0]), atol=1e-12)
+    np.testing.assert_allclose(np.asarray(early.start), GEO.feet[1, :2])
+    late = stepping.advance(s, jnp.asarray(0.76), jnp.asarray(moved), jnp.zeros(2), jnp.zeros((2, 2)), **KW, retarget=0.5)
+    np.testing.assert_allclose(np.asarray(late.land), expect, atol=1e-12)
     # the gate: no step while the capture point is within `gate` of the COM reference
     gated = stepping.advance(s0, jnp.asarray(0.6), jnp.asarray(xi), jnp.asarray([1.0, 0.0]), jnp.zeros((2, 2)),
                              **KW, gate=0.11)
@@ -102,6 +110,8 @@ def test_stepping_layer_layout_and_bad_configs():
         QPActionConfig(stepping=True, step_time=0.0)
     with pytest.raises(ValueError, match="step_gate"):
         QPActionConfig(stepping=True, step_gate=-1.0)
+    with pytest.raises(ValueError, match="step_retarget"):
+        QPActionConfig(stepping=True, step_retarget=1.5)
 
 
 @pytest.fixture(scope="module")
