@@ -160,11 +160,13 @@ class QPLayer:
 
     def describe(self) -> dict[str, tuple[int, int, float]]:
         """Action layout: task name → (first index, size, scale)."""
-        out = {n: (self.slices[n].start, self.slices[n].stop - self.slices[n].start, float(self.scales[n]))
-               for n in self.controlled}
+        def entry(name: str, scale: float) -> tuple[int, int, float]:
+            sl = self.slices[name]
+            return sl.start, sl.stop - sl.start, float(scale)
+
+        out = {n: entry(n, self.scales[n]) for n in self.controlled}
         if self.stepping:
-            for n, scale in (("trigger", np.nan), ("landing", self.config.step_land_scale)):
-                out[n] = (self.slices[n].start, self.slices[n].stop - self.slices[n].start, float(scale))
+            out.update(trigger=entry("trigger", np.nan), landing=entry("landing", self.config.step_land_scale))
         if self.n_contact:
             out["contact"] = (self.action_size - self.n_contact, self.n_contact, float(np.nan))
         return out

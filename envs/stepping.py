@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from wbqp_jax._pytree import pytree_dataclass
-from wbqp_jax.control.references import Reference, StandingGeometry
+from wbqp_jax.control.references import Reference, StandingGeometry, min_jerk, swing_bump
 
 TRIGGER = 0.5
 """A support lifts when its trigger action exceeds this (exploration noise of std ≈ 0.2 crosses it on
@@ -91,7 +91,8 @@ def advance(state: StepState, t: jax.Array, xi: jax.Array, trigger: jax.Array, l
     i = jnp.argmax(trigger)
     fire = (swing < 0) & (trigger[i] > TRIGGER) & (jnp.linalg.norm(error) > gate)
     follow = (swing >= 0) & (t - state.t_lift < retarget * step_time)
-    land = jnp.where(fire, landing(i), jnp.where(follow, landing(jnp.maximum(swing, 0)), state.land))
+    # (fire needs no swing, follow one: at most one holds, and one landing serves both)
+    land = jnp.where(fire | follow, landing(jnp.where(fire, i, jnp.maximum(swing, 0))), state.land)
     return StepState(
         feet_xy=feet,
         swing=jnp.where(fire, i, swing).astype(jnp.int32),
@@ -109,13 +110,11 @@ def reference(state: StepState, t: jax.Array, ref0: Reference, *, geo: StandingG
     idx = jnp.arange(state.feet_xy.shape[0])
     is_swing = swinging & (idx == state.swing)  # (N_S,)
     tau = jnp.clip((jnp.asarray(t, dt) - state.t_lift) / step_time, 0.0, 1.0)
-    s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
-    ds = (30 * tau**2 - 60 * tau**3 + 30 * tau**4) / step_time
-    dds = (60 * tau - 180 * tau**2 + 120 * tau**3) / step_time**2
+    s, ds, dds = min_jerk(tau, xp=jnp)
+    ds, dds = ds / step_time, dds / step_time**2
     delta = state.land - state.start
-    bump = 64 * tau**3 * (1 - tau) ** 3
-    dbump = 64 * (3 * tau**2 * (1 - tau) ** 3 - 3 * tau**3 * (1 - tau) ** 2) / step_time
-    ddbump = 64 * (6 * tau * (1 - tau) ** 3 - 18 * tau**2 * (1 - tau) ** 2 + 6 * tau**3 * (1 - tau)) / step_time**2
+    bump, dbump, ddbump = swing_bump(tau, xp=jnp)
+    dbump, ddbump = dbump / step_time, ddbump / step_time**2
     z0 = jnp.asarray(geo.feet[:, 2], dt)
     swing_pos = jnp.concatenate([state.start + s * delta, jnp.zeros(1, dt)])
     swing_vel = jnp.concatenate([ds * delta, height * dbump[None]])

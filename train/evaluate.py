@@ -96,6 +96,17 @@ V_BODY = slice(4, 7)
 """The base linear velocity (base frame) in the env's observation (`envs.core.HumanoidEnv`)."""
 
 
+def reflex_action(obs, first: int, action_size: int, speed: float = REFLEX_SPEED, xp=np):
+    """The action of `step_reflex` for observations `obs (n, obs_size)`: a one-hot trigger at index
+    `first` (left foot) or `first + 1` (right foot), else zeros; `xp` is `numpy` or `jax.numpy` (the
+    imitation expert of `train.imitate` traces it)."""
+    v = obs[:, V_BODY]
+    fire = xp.hypot(v[:, 0], v[:, 1]) > speed
+    foot = (v[:, 1] > 0).astype(xp.int32)  # 0: left (support 0), 1: right
+    hot = xp.arange(action_size)[None, :] == (first + foot)[:, None]
+    return (fire[:, None] & hot).astype(xp.float32)
+
+
 def step_reflex(layout: dict, action_size: int, speed: float = REFLEX_SPEED) -> Policy:
     """A scripted capture-step rule for `wbqp/HumanoidBalanceStep-v0`, a reference for trained policies:
     while the base moves faster than `speed` m/s horizontally, trigger the foot on the side away from the
@@ -105,16 +116,7 @@ def step_reflex(layout: dict, action_size: int, speed: float = REFLEX_SPEED) -> 
         raise ValueError("step_reflex needs an env with capture steps (e.g. wbqp/HumanoidBalanceStep-v0), "
                          f"this one's actions are {list(layout)}")
     first = layout["trigger"][0]
-
-    def policy(obs: np.ndarray) -> np.ndarray:
-        v = obs[:, V_BODY]
-        a = np.zeros((obs.shape[0], action_size), np.float32)
-        fire = np.hypot(v[:, 0], v[:, 1]) > speed
-        foot = (v[:, 1] > 0).astype(int)  # 0: left (support 0), 1: right
-        a[np.flatnonzero(fire), first + foot[fire]] = 1.0
-        return a
-
-    return policy
+    return lambda obs: reflex_action(np.asarray(obs), first, action_size, speed)
 
 
 def load_policy(spec: str, action_size: int, layout: dict | None = None) -> Policy:

@@ -251,6 +251,14 @@ def _loss(cfg: JaxPPOConfig, params, stats: ObsStats | None, batch: Transition, 
     return total, {"policy_loss": pg, "value_loss": v_loss, "entropy": entropy}
 
 
+def random_start(env: HumanoidEnv, states: State, key: jax.Array) -> State:
+    """Fresh `states (N, ...)` moved to a uniform random step of their first episode
+    (`JaxPPOConfig.randomize_start`)."""
+    start = jax.random.randint(key, states.info["step"].shape, 0, env.config.episode_length, jnp.int32)
+    # the push schedule counts in absolute steps: shift it with the start
+    return states.replace(info={**states.info, "step": start, "next_push": states.info["next_push"] + start})
+
+
 def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
     """`(init, iteration)`: `init(key) -> TrainState`, `iteration(ts) -> (ts, metrics)`, both jitted.
 
@@ -277,9 +285,7 @@ def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
         k_env, k_start = jax.random.split(k_env)
         states = jax.vmap(env.reset)(jax.random.split(k_env, N))
         if cfg.randomize_start:
-            start = jax.random.randint(k_start, (N,), 0, env.config.episode_length, jnp.int32)
-            # the push schedule counts in absolute steps: shift it with the start
-            states = states.replace(info={**states.info, "step": start, "next_push": states.info["next_push"] + start})
+            states = random_start(env, states, k_start)
         stats = ObsStats.create(env.obs_size, states.obs.dtype).update(states.obs)
         return TrainState(params=params, opt=adam_init(params), obs_stats=stats, env_states=shard_envs(states),
                           key=key)

@@ -101,14 +101,25 @@ def _n_ticks(duration: float, dt: float) -> int:
     return int(round(duration / dt))
 
 
-def min_jerk(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ on τ ∈ [0, 1] (clipped) and its first two τ-derivatives."""
-    t = np.clip(tau, 0.0, 1.0)
+def min_jerk(tau: np.ndarray, xp=np) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """s(τ) = 10τ³ − 15τ⁴ + 6τ⁵ on τ ∈ [0, 1] (clipped) and its first two τ-derivatives; `xp` is `numpy`
+    or `jax.numpy` (the capture steps of `envs.stepping` trace it)."""
+    t = xp.clip(tau, 0.0, 1.0)
     inside = (tau > 0) & (tau < 1)
     s = 10 * t**3 - 15 * t**4 + 6 * t**5
     ds = (30 * t**2 - 60 * t**3 + 30 * t**4) * inside
     dds = (60 * t - 180 * t**2 + 120 * t**3) * inside
     return s, ds, dds
+
+
+def swing_bump(tau: np.ndarray, xp=np) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """b(τ) = 64 τ³(1−τ)³ on τ ∈ [0, 1] (clipped) and its first two τ-derivatives: a foot's lift, peak 1
+    at τ = ½, zero velocity and acceleration at both ends."""
+    t = xp.clip(tau, 0.0, 1.0)
+    b = 64 * t**3 * (1 - t) ** 3
+    db = 64 * (3 * t**2 * (1 - t) ** 3 - 3 * t**3 * (1 - t) ** 2)
+    ddb = 64 * (6 * t * (1 - t) ** 3 - 18 * t**2 * (1 - t) ** 2 + 6 * t**3 * (1 - t))
+    return b, db, ddb
 
 
 def _hold_feet(geo: StandingGeometry, n: int):
@@ -299,11 +310,7 @@ def walk(geo: StandingGeometry, dt: float, *, speed: float = 0.5, n_steps: int =
         feet[after, foot, :2] = (frm[:2] + s[:, None] * (to[:2] - frm[:2]))[after]
         fv[after, foot, :2] = (ds[:, None] * (to[:2] - frm[:2]) / t_single)[after]
         fa[after, foot, :2] = (dds[:, None] * (to[:2] - frm[:2]) / t_single**2)[after]
-        # vertical bump h·64 τ³(1−τ)³ (peak h at τ = ½, zero velocity and acceleration at both ends)
-        tc = np.clip(tau, 0, 1)
-        bump = 64 * tc**3 * (1 - tc) ** 3
-        dbump = 64 * (3 * tc**2 * (1 - tc) ** 3 - 3 * tc**3 * (1 - tc) ** 2)
-        ddbump = 64 * (6 * tc * (1 - tc) ** 3 - 18 * tc**2 * (1 - tc) ** 2 + 6 * tc**3 * (1 - tc))
+        bump, dbump, ddbump = swing_bump(tau)  # vertical: h·b(τ)
         feet[during, foot, 2] = frm[2] + step_height * bump[during]
         fv[during, foot, 2] = step_height * dbump[during] / t_single
         fa[during, foot, 2] = step_height * ddbump[during] / t_single**2
