@@ -4,6 +4,7 @@ resumes in `train.jax_ppo` and loads in `train.evaluate`; the step rule is one r
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import jax
 import jax.numpy as jnp
@@ -84,3 +85,12 @@ def test_dagger_distils_an_expert_and_the_checkpoint_resumes_in_ppo(tmp_path):
     ts, _ = resume_state(init(jax.random.PRNGKey(1)), path, "tiny")
     np.testing.assert_allclose(np.asarray(ts.params["pi"][0]["W"]), np.asarray(params["pi"][0]["W"]), rtol=1e-6)
     np.testing.assert_allclose(np.asarray(ts.obs_stats.mean), np.asarray(params["obs_norm"]["mean"]), rtol=1e-6)
+    # its rows draw with `train.curves`, beside the PPO run that continues it
+    from train.curves import load_metrics, plot_curves
+
+    (tmp_path / "metrics.jsonl").write_text("\n".join(json.dumps(r) for r in rows) + "\n")
+    cols = load_metrics(tmp_path / "metrics.jsonl")
+    assert {"agreement", "fall_fraction", "mean_reward", "log_std"} <= set(cols)
+    assert cols["total_env_steps"].tolist() == [32, 64, 96]
+    assert np.all((0 <= cols["agreement"]) & (cols["agreement"] <= 1))
+    assert plot_curves([tmp_path / "metrics.jsonl"], tmp_path / "c.png").stat().st_size > 0

@@ -1,4 +1,5 @@
-"""Learning curves of `train.jax_ppo` runs: reward, falls, QP failures and policy std against env steps.
+"""Learning curves of `train.jax_ppo` and `train.imitate` runs: reward, falls, QP failures, policy std and
+(imitation) agreement with the expert against env steps.
 
     python -m train.curves runs/jax/metrics.jsonl runs/jax2/metrics.jsonl --out runs/curves.png
 
@@ -20,6 +21,7 @@ PANELS = (
     ("fall_fraction", "falls / finished episodes"),
     ("qp_failure_rate", "QP failure rate"),
     ("log_std", "policy log std"),
+    ("agreement", "actions within 0.5 of the expert's"),  # `train.imitate` runs only
 )
 
 
@@ -47,8 +49,10 @@ def plot_curves(paths: list[str | Path], out: str | Path, labels: list[str] | No
     if len(labels) != len(paths):
         raise ValueError(f"{len(labels)} labels for {len(paths)} metrics files")
     runs = [load_metrics(p) for p in paths]
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(4 * len(PANELS), 3.2))
-    for ax, (key, title) in zip(axes, PANELS):
+    panels = [(k, t) for k, t in PANELS if any(k in cols for cols in runs)]
+    fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2), squeeze=False)
+    axes = axes[0]
+    for ax, (key, title) in zip(axes, panels):
         for label, cols in zip(labels, runs):
             if key in cols:
                 ax.plot(cols["total_env_steps"] / 1e6, cols[key], label=label)
@@ -65,7 +69,7 @@ def plot_curves(paths: list[str | Path], out: str | Path, labels: list[str] | No
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("metrics", nargs="+", help="metrics.jsonl files of train.jax_ppo")
+    ap.add_argument("metrics", nargs="+", help="metrics.jsonl files of train.jax_ppo or train.imitate")
     ap.add_argument("--labels", nargs="+", default=None, help="one per file (default: the folder names)")
     ap.add_argument("--out", required=True, help="PNG to write")
     a = ap.parse_args(argv)

@@ -92,10 +92,11 @@ def make_dagger(env: HumanoidEnv, expert: Expert, cfg: ImitationConfig):
             use_expert = jax.random.uniform(k, (N, 1)) < beta
             states, out = autoreset_step(env, states, jnp.where(use_expert, a_star, a_own).astype(obs.dtype))
             agree = jnp.mean(jnp.all(jnp.abs(a_own - a_star) < 0.5, axis=-1))
-            step = (obs, a_star, value(params, obs), out.reward, out.terminated,
-                    jnp.maximum(out.terminated, out.truncated), value(params, out.final_obs))
-            return states, (step, {"reward": jnp.mean(out.reward), "falls": jnp.sum(out.terminated),
-                                   "qp_failure_rate": jnp.mean(out.qp_failed), "agreement": agree})
+            done = jnp.maximum(out.terminated, out.truncated)
+            step = (obs, a_star, value(params, obs), out.reward, out.terminated, done, value(params, out.final_obs))
+            return states, (step, {"mean_reward": jnp.mean(out.reward), "falls": jnp.sum(out.terminated),
+                                   "episodes_done": jnp.sum(done), "qp_failure_rate": jnp.mean(out.qp_failed),
+                                   "agreement": agree})
 
         states, ((obs, a_star, v, r, term, done, v_next), stats) = jax.lax.scan(one, states, jax.random.split(key, T))
         delta = ppo.reward_scale * r + ppo.gamma * (1.0 - term) * v_next - v
@@ -107,7 +108,7 @@ def make_dagger(env: HumanoidEnv, expert: Expert, cfg: ImitationConfig):
 
         _, adv = jax.lax.scan(back, jnp.zeros_like(delta[0]), (delta, done), reverse=True)
         flat = lambda x: x.reshape((N * T,) + x.shape[2:])  # noqa: E731
-        stats = {k: jnp.sum(v) if k == "falls" else jnp.mean(v) for k, v in stats.items()}
+        stats = {k: jnp.sum(v) if k in ("falls", "episodes_done") else jnp.mean(v) for k, v in stats.items()}
         return states, Batch(obs=flat(obs), expert=flat(a_star), ret=flat(adv + v)), stats
 
     def loss(params, obs_stats, b: Batch):
@@ -171,8 +172,10 @@ def imitate(env: HumanoidEnv, expert: Expert, cfg: ImitationConfig, key: jax.Arr
         count += rows_per_round
         params, opt, losses = fit(params, opt, obs_stats, data, count, k_fit)
         row = {k_: float(v) for k_, v in jax.device_get(stats).items()}
-        row.update(round=k, beta=beta, samples=count, policy_loss=float(losses[0][-1]),
-                   value_loss=float(losses[1][-1]), wall_s=time.perf_counter() - t0)
+        # the keys of `train.jax_ppo`'s rows where they mean the same, so `train.curves` draws both
+        row.update(round=k, beta=beta, samples=count, env_steps=count, total_env_steps=count,
+                   policy_loss=float(losses[0][-1]), value_loss=float(losses[1][-1]),
+                   log_std=float(np.mean(params["log_std"])), wall_s=time.perf_counter() - t0)
         if not np.isfinite(row["policy_loss"]):
             raise FloatingPointError(f"round {k}: the imitation loss is {row['policy_loss']}; check the expert's "
                                      "actions and the observations for NaN")
