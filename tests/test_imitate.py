@@ -81,10 +81,18 @@ def test_dagger_distils_an_expert_and_the_checkpoint_resumes_in_ppo(tmp_path):
     # the saved policy acts like the expert on observations it was trained on
     obs = np.asarray(jax.vmap(env.reset)(jax.random.split(jax.random.PRNGKey(5), 8)).obs)
     np.testing.assert_allclose(load_policy(str(path), A)(obs), np.asarray(expert(jnp.asarray(obs))), atol=0.1)
-    init, _ = make_train(env, ppo)
+    init, iteration = make_train(env, ppo)
     ts, _ = resume_state(init(jax.random.PRNGKey(1)), path, "tiny")
     np.testing.assert_allclose(np.asarray(ts.params["pi"][0]["W"]), np.asarray(params["pi"][0]["W"]), rtol=1e-6)
     np.testing.assert_allclose(np.asarray(ts.obs_stats.mean), np.asarray(params["obs_norm"]["mean"]), rtol=1e-6)
+    # --critic-warmup: an iteration with learn_policy = 0 fits the value net and leaves the policy as imitated
+    before = jax.device_get(ts.params)
+    ts, m = iteration(ts, jnp.asarray(0.0, ts.obs_stats.mean.dtype))
+    after = jax.device_get(ts.params)
+    for key in ("pi", "log_std"):
+        jax.tree.map(np.testing.assert_array_equal, after[key], before[key])
+    assert float(np.max(np.abs(after["v"][0]["W"] - before["v"][0]["W"]))) > 0
+    assert float(m["loss_after"]) < float(m["loss_before"])
     # its rows draw with `train.curves`, beside the PPO run that continues it
     from train.curves import load_metrics, plot_curves
 

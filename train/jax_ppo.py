@@ -239,7 +239,9 @@ class Transition:
     final_obs: jax.Array
 
 
-def _loss(cfg: JaxPPOConfig, params, stats: ObsStats | None, batch: Transition, adv: jax.Array, ret: jax.Array):
+def _loss(cfg: JaxPPOConfig, params, stats: ObsStats | None, batch: Transition, adv: jax.Array, ret: jax.Array,
+          learn_policy=1.0):
+    """The PPO loss; `learn_policy` = 0 leaves only the value term (the policy gets zero gradients)."""
     params = with_obs_norm(params, stats)
     mean = policy_mean(params, batch.obs)
     logp = _log_prob(mean, params["log_std"], batch.action)
@@ -247,7 +249,7 @@ def _loss(cfg: JaxPPOConfig, params, stats: ObsStats | None, batch: Transition, 
     pg = -jnp.mean(jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip, 1 + cfg.clip) * adv))
     v_loss = jnp.mean((value(params, batch.obs) - ret) ** 2)
     entropy = jnp.sum(params["log_std"] + 0.5 * jnp.log(2 * jnp.pi * jnp.e))
-    total = pg + cfg.vf_coef * v_loss - cfg.ent_coef * entropy
+    total = learn_policy * (pg - cfg.ent_coef * entropy) + cfg.vf_coef * v_loss
     return total, {"policy_loss": pg, "value_loss": v_loss, "entropy": entropy}
 
 
@@ -260,7 +262,10 @@ def random_start(env: HumanoidEnv, states: State, key: jax.Array) -> State:
 
 
 def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
-    """`(init, iteration)`: `init(key) -> TrainState`, `iteration(ts) -> (ts, metrics)`, both jitted.
+    """`(init, iteration)`: `init(key) -> TrainState`, `iteration(ts, learn_policy=1.0) -> (ts, metrics)`,
+    both jitted. `learn_policy` = 0 updates the value net only (`--critic-warmup`: a warm-started policy
+    whose critic is not yet its own: from a fresh Adam state, as after a `train.imitate` checkpoint, the
+    policy's moments stay zero and its weights do not move).
 
     With `mesh` (one axis named "data" whose size divides `num_envs`), env states and rollouts are
     sharded along the env axis and everything else is replicated. Build `env` on
@@ -324,7 +329,7 @@ def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
         _, adv = jax.lax.scan(back, jnp.zeros_like(delta[0]), (delta, tr.done), reverse=True)
         return adv, adv + tr.value
 
-    def iteration(ts: TrainState):
+    def iteration(ts: TrainState, learn_policy=1.0):
         key, k_roll, k_perm = jax.random.split(ts.key, 3)
         env_states, (tr, stats) = rollout(ts.policy_params(cfg), ts.env_states, k_roll)
         # the statistics take in this rollout first (as Brax does); GAE and the update use the new ones
@@ -335,7 +340,7 @@ def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
         flat = lambda x: jnp.swapaxes(x, 0, 1).reshape((N * T,) + x.shape[2:])  # noqa: E731
         batch, adv, ret = jax.tree.map(flat, tr), flat(adv), flat(ret)
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        loss_fn = lambda p, *rest: _loss(cfg, p, norm, *rest)  # noqa: E731
+        loss_fn = lambda p, *rest: _loss(cfg, p, norm, *rest, learn_policy=learn_policy)  # noqa: E731
         loss_before, _ = loss_fn(ts.params, batch, adv, ret)
         mb = N * T // cfg.minibatches
 
@@ -471,6 +476,10 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--resume", default=None, metavar="PARAMS_PKL",
                     help="continue from this checkpoint's policy, value function and Adam state (env states "
                          "start afresh); env steps and wall-clock count on from its summary")
+    ap.add_argument("--critic-warmup", type=int, default=0, metavar="K",
+                    help="the first K iterations update the value net only (a warm-started policy, e.g. from "
+                         "train.imitate, whose critic does not yet fit its returns would be pushed around by "
+                         "its advantages)")
     ap.add_argument("--float32", action="store_true")
     ap.add_argument("--out", required=True, help="output folder")
     return ap
@@ -513,7 +522,8 @@ def main(argv: list[str] | None = None) -> None:
     jax.block_until_ready(ts)
     t_init = time.perf_counter() - t0
     t0 = time.perf_counter()
-    ts, m = iteration(ts)
+    learn = lambda it: jnp.asarray(0.0 if it < a.critic_warmup else 1.0, ts.obs_stats.mean.dtype)  # noqa: E731
+    ts, m = iteration(ts, learn(0))
     jax.block_until_ready(m)
     t_compile = time.perf_counter() - t0  # first iteration: compile + run
     steps_per_iter = cfg.num_envs * cfg.rollout_length
@@ -545,12 +555,12 @@ def main(argv: list[str] | None = None) -> None:
         if a.time_budget is not None and time.perf_counter() - t_train > a.time_budget:
             break
         t_it = time.perf_counter()
-        ts, m = iteration(ts)
+        ts, m = iteration(ts, learn(it))
         m = jax.device_get(m)
         dt = time.perf_counter() - t_it
         done_iters += 1
         row = {k: float(v) for k, v in m.items()}
-        row.update(iteration=it, env_steps=(it + 1) * steps_per_iter,
+        row.update(iteration=it, learn_policy=float(it >= a.critic_warmup), env_steps=(it + 1) * steps_per_iter,
                    total_env_steps=prior["env_steps"] + (it + 1) * steps_per_iter, iter_s=dt,
                    steps_per_s=steps_per_iter / dt, wall_s=time.perf_counter() - t_train)
         log.write(json.dumps(row) + "\n")
