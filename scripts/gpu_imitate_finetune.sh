@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # One device call for issue 6 on the capture-step env: DAgger from the step rule (`train.imitate`), PPO
-# fine-tuning from that warm start (`train.jax_ppo --resume`, the critic fitted first), then selection among the imitated policy and
-# the PPO snapshots on selection pushes and a held-out report against the scripted targets (`train.select`).
+# fine-tuning from that warm start (`train.jax_ppo --resume`, the critic fitted first), then selection among
+# the imitated policy and the PPO snapshots on selection pushes and a held-out report against the scripted
+# targets (`train.select`).
 #   bash scripts/gpu_imitate_finetune.sh OUT PPO_SECONDS EPISODES [IMITATION_ROUNDS]
 # (on the device: run after installing the carried wheels; see benchmarks/RESULTS.md "GPU commands")
 set -euo pipefail
