@@ -53,9 +53,9 @@ def plot_curves(paths: list[str | Path], out: str | Path, labels: list[str] | No
     fig, axes = plt.subplots(1, len(panels), figsize=(4 * len(panels), 3.2), squeeze=False)
     axes = axes[0]
     for ax, (key, title) in zip(axes, panels):
-        for label, cols in zip(labels, runs):
-            if key in cols:
-                ax.plot(cols["total_env_steps"] / 1e6, cols[key], label=label)
+        for j, (label, cols) in enumerate(zip(labels, runs)):
+            if key in cols:  # one colour per run in every panel, also where an earlier run has no such column
+                ax.plot(cols["total_env_steps"] / 1e6, cols[key], label=label, color=f"C{j}")
         ax.set_title(title)
         ax.set_xlabel("env steps (M)")
     axes[0].legend()
