@@ -107,15 +107,25 @@ def reflex_action(obs, first: int, action_size: int, speed: float = REFLEX_SPEED
     return (fire[:, None] & hot).astype(xp.float32)
 
 
+def action_layout(layer) -> dict:
+    """The action layout of an env's action layer (`QPLayer.describe`; joint PD has none: {})."""
+    return layer.describe() if hasattr(layer, "describe") else {}
+
+
+def trigger_index(layout: dict) -> int:
+    """The first trigger action of a capture-step layout; a clear error for an env without capture steps."""
+    if "trigger" not in layout:
+        raise ValueError("step_reflex needs an env with capture steps (e.g. wbqp/HumanoidBalanceStep-v0), "
+                         f"this one's actions are {list(layout)}")
+    return layout["trigger"][0]
+
+
 def step_reflex(layout: dict, action_size: int, speed: float = REFLEX_SPEED) -> Policy:
     """A scripted capture-step rule for `wbqp/HumanoidBalanceStep-v0`, a reference for trained policies:
     while the base moves faster than `speed` m/s horizontally, trigger the foot on the side away from the
     motion (left foot when moving toward −y, right foot toward +y: a crossover of the unloaded foot) with
     the default landing; the layer's gate and its one-step-at-a-time rule do the rest."""
-    if "trigger" not in layout:
-        raise ValueError("step_reflex needs an env with capture steps (e.g. wbqp/HumanoidBalanceStep-v0), "
-                         f"this one's actions are {list(layout)}")
-    first = layout["trigger"][0]
+    first = trigger_index(layout)
     return lambda obs: reflex_action(np.asarray(obs), first, action_size, speed)
 
 
@@ -401,8 +411,8 @@ def main(argv: list[str] | None = None) -> None:
             res = run_episodes_on_device(cfg, template if scripted else loaded[spec], scripted=scripted,
                                          record_lane0=record, seeds=a.seeds)
         else:
-            layout = core.layer.describe() if hasattr(core.layer, "describe") else {}
-            res = run_episodes(cfg, load_policy(spec, core.action_size, layout), record_lane0=record, seeds=a.seeds)
+            res = run_episodes(cfg, load_policy(spec, core.action_size, action_layout(core.layer)),
+                               record_lane0=record, seeds=a.seeds)
         lane0 = res.pop("lane0_qpos")
         summaries[name] = summarize(res, cfg)
         report["policies"][name] = {"spec": spec, "summary": summaries[name], "episodes": res}

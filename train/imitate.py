@@ -38,8 +38,8 @@ import numpy as np
 
 from envs.core import HumanoidEnv, State, autoreset_step
 from train.config import add_push_arguments, push_ranges
-from train.jax_ppo import (JaxPPOConfig, ObsStats, adam_init, adam_update, init_params, policy_mean, random_start,
-                           save_params, value, with_obs_norm)
+from train.jax_ppo import (JaxPPOConfig, ObsStats, adam_init, adam_update, advantages, init_params, policy_mean,
+                           random_start, save_params, value, with_obs_norm)
 from wbqp_jax._pytree import pytree_dataclass
 
 Expert = Callable[[jax.Array], jax.Array]
@@ -99,17 +99,10 @@ def make_dagger(env: HumanoidEnv, expert: Expert, cfg: ImitationConfig):
                                    "agreement": agree})
 
         states, ((obs, a_star, v, r, term, done, v_next), stats) = jax.lax.scan(one, states, jax.random.split(key, T))
-        delta = ppo.reward_scale * r + ppo.gamma * (1.0 - term) * v_next - v
-
-        def back(acc, x):
-            d, dn = x
-            acc = d + ppo.gamma * ppo.gae_lambda * (1.0 - dn) * acc
-            return acc, acc
-
-        _, adv = jax.lax.scan(back, jnp.zeros_like(delta[0]), (delta, done), reverse=True)
+        _, ret = advantages(ppo, r, term, done, v, v_next)
         flat = lambda x: x.reshape((N * T,) + x.shape[2:])  # noqa: E731
         stats = {k: jnp.sum(v) if k in ("falls", "episodes_done") else jnp.mean(v) for k, v in stats.items()}
-        return states, Batch(obs=flat(obs), expert=flat(a_star), ret=flat(adv + v)), stats
+        return states, Batch(obs=flat(obs), expert=flat(a_star), ret=flat(ret)), stats
 
     def loss(params, obs_stats, b: Batch):
         p = with_obs_norm(params, obs_stats)
@@ -188,15 +181,11 @@ def imitate(env: HumanoidEnv, expert: Expert, cfg: ImitationConfig, key: jax.Arr
 
 def expert_by_name(name: str, env: HumanoidEnv) -> Expert:
     """`step_reflex` (`train.evaluate.reflex_action` on this env's action layout)."""
-    from train.evaluate import reflex_action
+    from train.evaluate import action_layout, reflex_action, trigger_index
 
     if name != "step_reflex":
         raise ValueError(f"unknown expert {name!r}; known: step_reflex")
-    layout = env.layer.describe() if hasattr(env.layer, "describe") else {}
-    if "trigger" not in layout:
-        raise ValueError(f"expert {name!r} needs an env with capture steps (e.g. wbqp/HumanoidBalanceStep-v0), "
-                         f"this one's actions are {list(layout)}")
-    first, size = layout["trigger"][0], env.action_size
+    first, size = trigger_index(action_layout(env.layer)), env.action_size
     return lambda obs: reflex_action(obs, first, size, xp=jnp)
 
 

@@ -253,6 +253,20 @@ def _loss(cfg: JaxPPOConfig, params, stats: ObsStats | None, batch: Transition, 
     return total, {"policy_loss": pg, "value_loss": v_loss, "entropy": entropy}
 
 
+def advantages(cfg: JaxPPOConfig, reward, terminated, done, v, v_next) -> tuple[jax.Array, jax.Array]:
+    """GAE over a time-major rollout `(T, N)`: `(A, A + V)`, the advantages and the λ-return targets
+    (`v_next` is the value of the observation before any reset, so a truncation bootstraps)."""
+    delta = cfg.reward_scale * reward + cfg.gamma * (1.0 - terminated) * v_next - v
+
+    def back(acc, x):
+        d, dn = x
+        acc = d + cfg.gamma * cfg.gae_lambda * (1.0 - dn) * acc
+        return acc, acc
+
+    _, adv = jax.lax.scan(back, jnp.zeros_like(delta[0]), (delta, done), reverse=True)
+    return adv, adv + v
+
+
 def random_start(env: HumanoidEnv, states: State, key: jax.Array) -> State:
     """Fresh `states (N, ...)` moved to a uniform random step of their first episode
     (`JaxPPOConfig.randomize_start`)."""
@@ -318,16 +332,7 @@ def make_train(env: HumanoidEnv, cfg: JaxPPOConfig, mesh: Mesh | None = None):
         return jax.lax.scan(one, states, jax.random.split(key, T))
 
     def gae(params, tr: Transition):
-        v_next = value(params, tr.final_obs)
-        delta = cfg.reward_scale * tr.reward + cfg.gamma * (1.0 - tr.terminated) * v_next - tr.value
-
-        def back(acc, x):
-            d, done = x
-            acc = d + cfg.gamma * cfg.gae_lambda * (1.0 - done) * acc
-            return acc, acc
-
-        _, adv = jax.lax.scan(back, jnp.zeros_like(delta[0]), (delta, tr.done), reverse=True)
-        return adv, adv + tr.value
+        return advantages(cfg, tr.reward, tr.terminated, tr.done, tr.value, value(params, tr.final_obs))
 
     def iteration(ts: TrainState, learn_policy=1.0):
         key, k_roll, k_perm = jax.random.split(ts.key, 3)
@@ -560,7 +565,7 @@ def main(argv: list[str] | None = None) -> None:
         dt = time.perf_counter() - t_it
         done_iters += 1
         row = {k: float(v) for k, v in m.items()}
-        row.update(iteration=it, learn_policy=float(it >= a.critic_warmup), env_steps=(it + 1) * steps_per_iter,
+        row.update(iteration=it, learn_policy=float(learn(it)), env_steps=(it + 1) * steps_per_iter,
                    total_env_steps=prior["env_steps"] + (it + 1) * steps_per_iter, iter_s=dt,
                    steps_per_s=steps_per_iter / dt, wall_s=time.perf_counter() - t_train)
         log.write(json.dumps(row) + "\n")
