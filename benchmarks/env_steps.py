@@ -9,7 +9,11 @@ autoreset (what the pure-JAX trainer runs), under random actions in [−1, 1]: n
 step. Compile time (first call) is reported separately from the steady state (median of `--repeats`
 calls, `block_until_ready`). A policy step is `sim_substeps` MJX steps plus, for the QP layer, one
 solve of the whole priority cascade (so "QP at the policy rate"). Both action kinds run in the same
-process, on the same device.
+process, on the same device. `--envs` measures registered env ids instead (their own configs, e.g. the
+capture-step env `wbqp/HumanoidBalanceStep-v0`, whose steps add the swing-foot planning of `envs.stepping`):
+
+    python benchmarks/env_steps.py --envs wbqp/HumanoidBalance-v0,wbqp/HumanoidBalanceStep-v0 \
+        --batch-sizes 4096 --steps 20 --float32 --out /tmp/out/env_steps_step.json
 """
 
 from __future__ import annotations
@@ -27,7 +31,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def measure(action: str, batch: int, steps: int, repeats: int, episode_length: int, devices: int = 1) -> dict:
+def measure(action: str, batch: int, steps: int, repeats: int, episode_length: int, devices: int = 1,
+            env_id: str | None = None) -> dict:
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -37,7 +42,13 @@ def measure(action: str, batch: int, steps: int, repeats: int, episode_length: i
     from envs.core import autoreset_step
     from envs.factory import make_env, replicated_robot
 
-    cfg = EnvConfig(action=ActionKind(action), episode_length=episode_length)
+    if env_id is None:
+        cfg = EnvConfig(action=ActionKind(action), episode_length=episode_length)
+    else:
+        from train.ppo import env_config
+
+        cfg = env_config(env_id, episode_length)
+        action = cfg.action.value
     if batch % devices:
         raise ValueError(f"batch {batch} must be divisible by --devices {devices}")
     mesh = Mesh(np.asarray(jax.devices()[:devices]), ("data",)) if devices > 1 else None
@@ -76,6 +87,7 @@ def measure(action: str, batch: int, steps: int, repeats: int, episode_length: i
     t = statistics.median(times)
     return {
         "action": action,
+        "env_id": env_id,
         "batch": batch,
         "devices": devices,
         "steps_per_call": steps,
@@ -95,6 +107,8 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--batch-sizes", default="1,8,32")
     ap.add_argument("--actions", default="qp,joint_pd", help="comma list of: qp, joint_pd")
+    ap.add_argument("--envs", default=None,
+                    help="comma list of registered env ids, measured with their own configs (replaces --actions)")
     ap.add_argument("--steps", type=int, default=10, help="policy steps per measured call")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--episode-length", type=int, default=300)
@@ -113,11 +127,13 @@ def main(argv: list[str] | None = None) -> None:
     for n_dev in [int(x) for x in a.devices.split(",")]:
         if n_dev > len(jax.devices()):
             raise ValueError(f"--devices {n_dev} > {len(jax.devices())} available devices")
-        for action in a.actions.split(","):
+        kinds = ([(None, e.strip()) for e in a.envs.split(",")] if a.envs
+                 else [(x.strip(), None) for x in a.actions.split(",")])
+        for action, env_id in kinds:
             for batch in [int(b) for b in a.batch_sizes.split(",")]:
-                row = measure(action.strip(), batch, a.steps, a.repeats, a.episode_length, n_dev)
+                row = measure(action, batch, a.steps, a.repeats, a.episode_length, n_dev, env_id)
                 rows.append(row)
-                print(f"{row['action']:>9} batch {batch:>6} on {n_dev} dev: {row['policy_steps_per_s']:>10.1f} policy steps/s  "
+                print(f"{env_id or row['action']:>9} batch {batch:>6} on {n_dev} dev: {row['policy_steps_per_s']:>10.1f} policy steps/s  "
                       f"({row['ms_per_batched_step']:.2f} ms per batched step; first call {row['first_call_s']:.1f} s; "
                       f"QP failures {row['qp_failure_rate']:.3f})", flush=True)
     report = {
