@@ -304,6 +304,13 @@ def test_failed_level_falls_back_without_nan(cascade):
     s = cascade.solve(terms, bad_contact, w)
     assert bool(s.fallback[0]) and np.all(np.isfinite(np.asarray(s.tau)))
 
+    # a traced negative row weight makes the level's P indefinite: its solve's convexity check rejects it
+    # (NUMERICAL_ERROR) instead of a saddle point, and the level falls back like the NaN one
+    # (the swing foot's rows, level 2, weight 0 in double support)
+    s = cascade.solve(terms, tt, {**w, "swing": -jnp.ones_like(w["swing"])})
+    assert bool(s.fallback[2]) and int(s.status[2]) == Status.NUMERICAL_ERROR
+    assert not np.any(np.asarray(s.fallback)[:2]) and np.all(np.isfinite(np.asarray(s.tau)))
+
     # NaN in the robot terms: zeros, flagged, never NaN
     bad = terms.replace(H=terms.H.at[0, 0].set(jnp.nan))
     s = cascade.solve(bad, tt, w)
@@ -335,6 +342,9 @@ def test_bad_inputs_raise(cascade):
         solve_hierarchy(cascade.stack, terms, missing, w)
     with pytest.raises(KeyError, match="unknown tasks"):
         solve_hierarchy(cascade.stack, terms, tt, {"nope": 1.0})
+    for bad_w in (-1.0, np.nan):
+        with pytest.raises(ValueError, match="finite and >= 0"):
+            solve_hierarchy(cascade.stack, terms, tt, {**w, "swing": bad_w})
     with pytest.raises(ValueError, match="unique"):
         Stack((("a", "b"), ("a",)))
     with pytest.raises(ValueError, match="J must be"):

@@ -1,5 +1,6 @@
 """Interior point (default solver): planted optima, agreement with Clarabel, degenerate cases, status."""
 
+import dataclasses
 import math
 import os
 
@@ -333,12 +334,42 @@ def test_traced_indefinite_P_is_numerical_error_with_finite_output(solver):
 
     cfg = InteriorPoint() if solver == "ipm" else ADMM()
     P = jnp.diag(jnp.array([1.0, -1.0, 2.0]))
-    qps = [QP(P=P, q=jnp.ones(3)), QP(P=P, q=jnp.ones(3), A=jnp.ones((1, 3)), b=jnp.zeros(1))]
+    box = dict(lb=-jnp.ones(3), ub=jnp.ones(3))
+    # the last one is bounded: its step matrices factor (the barriers outweigh −1), and the iteration
+    # stopped at the saddle x = 0 as SOLVED (objective 0; x = (0, ±1, 0) gives −½) until check_convexity
+    qps = [QP(P=P, q=jnp.ones(3)), QP(P=P, q=jnp.ones(3), A=jnp.ones((1, 3)), b=jnp.zeros(1)),
+           QP(P=P, q=jnp.zeros(3), **box)]
     for qp in qps:
         sol = jax.jit(lambda p: solve_qp(p, cfg))(qp)
         assert int(sol.status) == Status.NUMERICAL_ERROR
         for leaf in jax.tree_util.tree_leaves(sol):
             assert np.all(np.isfinite(np.asarray(leaf))), sol
+        np.testing.assert_array_equal(sol.x, 0.0)
+    if solver == "ipm":  # (ADMM's x-update matrix P + (σ + ρ)I does not factor with this P: NUMERICAL_ERROR)
+        unchecked = jax.jit(lambda p: solve_qp(p, dataclasses.replace(cfg, check_convexity=False)))(qps[-1])
+        assert int(unchecked.status) == Status.SOLVED and float(jnp.max(jnp.abs(unchecked.x))) < 1e-3  # saddle
+    # a PSD (singular) traced P next to the indefinite one in a batch solves: the check is per lane
+    v = jnp.array([1.0, 2.0, -1.0])
+    pair = jax.tree_util.tree_map(lambda *a: jnp.stack(a), QP(P=jnp.outer(v, v), q=jnp.ones(3), **box), qps[-1])
+    sols = jax.jit(jax.vmap(lambda p: solve_qp(p, cfg)))(pair)
+    assert list(np.asarray(sols.status)) == [Status.SOLVED, Status.NUMERICAL_ERROR]
+
+
+def test_diverging_float32_lane_returns_zeros_not_inf():
+    """A float32 ADMM lane on an unbounded QP (P = MMᵀ of rank 2) overflowed in the final unscaling: x held
+    ±inf next to NUMERICAL_ERROR. The lane's outputs are now zero, with the residuals of that point."""
+    from wbqp_jax.qp import ADMM
+
+    rng = np.random.default_rng(0)
+    M = rng.normal(size=(5, 2))
+    qp = QP(P=jnp.asarray(M @ M.T, jnp.float32), q=jnp.asarray(rng.normal(size=5), jnp.float32))
+    sol = solve_qp(qp, ADMM())
+    assert int(sol.status) in (Status.NUMERICAL_ERROR, Status.DUAL_INFEASIBLE)
+    for leaf in jax.tree_util.tree_leaves(sol):
+        assert np.all(np.isfinite(np.asarray(leaf))), sol
+    if int(sol.status) == Status.NUMERICAL_ERROR:
+        np.testing.assert_array_equal(sol.x, 0.0)
+        np.testing.assert_allclose(float(sol.dual_residual), float(jnp.max(jnp.abs(qp.q))), rtol=1e-6)
 
 
 @pytest.mark.parametrize("solver", ["ipm", "admm"])

@@ -329,6 +329,7 @@ def _gather(stack: Stack, tasks: Any, weights: Mapping[str, Any] | None, n_v: in
                 raise ValueError(f"task {name!r}: J must be (m, {n_v}) and b (m,), got J {J.shape}, b {b.shape}")
             m = J.shape[0]
             w = jnp.ones((m,), J.dtype) if weights is None or name not in weights else weights[name]
+            _check_weight(name, w)
             w = jnp.broadcast_to(jnp.asarray(w, J.dtype), (m,))
             Js.append(J)
             bs.append(b)
@@ -336,6 +337,16 @@ def _gather(stack: Stack, tasks: Any, weights: Mapping[str, Any] | None, n_v: in
             row_level += [k] * m
             sizes[k] += m
     return jnp.concatenate(Js), jnp.concatenate(bs), jnp.concatenate(ws), np.asarray(row_level), tuple(sizes)
+
+
+def _check_weight(name: str, w) -> None:
+    """Concrete row weights must be finite and ≥ 0 (a negative one makes the level's P indefinite; traced ones
+    reach the level solve, whose convexity check ends it NUMERICAL_ERROR and falls back)."""
+    if isinstance(w, jax.core.Tracer):
+        return
+    v = np.asarray(w)
+    if v.size and not (np.all(np.isfinite(v)) and np.all(v >= 0)):
+        raise ValueError(f"weights[{name!r}] must be finite and >= 0 (0 removes a row), got {v}")
 
 
 # ----------------------------------------------------------------------------------------------------------

@@ -77,6 +77,8 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
     # certificate cannot prove a single crossed row infeasible.
     crossed = kkt.impossible_bounds(d)
     d = kkt.sanitize(d)
+    if cfg.check_convexity:
+        ok_inputs &= kkt.convex(d)
     ds, sc = kkt.ruiz(d)
     n, me, mi = d.n, d.m_eq, d.m_in
     lo = jnp.concatenate([ds.b, ds.l, ds.lb])

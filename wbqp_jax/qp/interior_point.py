@@ -257,6 +257,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     ok_inputs = kkt.finite_inputs(d)
     impossible = kkt.impossible_bounds(d)  # crossed bounds: no iteration can prove them (see kkt)
     d0 = kkt.sanitize(d)                   # original units: residuals, status, certificates
+    if cfg.check_convexity:
+        ok_inputs &= kkt.convex(d0)
     bnd0 = kkt.bounds(d0)
     n0, me0, mi0 = d0.n, d0.m_eq, d0.m_in
     elim = cfg.eliminate_equalities and me0 > 0

@@ -218,7 +218,7 @@ def _check_values(given):
             Ps = 0.5 * (P + P.T)
             dt = conc["P"].dtype
             eps = float(np.finfo(dt).eps) if np.issubdtype(dt, np.floating) else float(np.finfo(np.float64).eps)
-            slack = 100 * P.shape[0] * eps * scale
+            slack = psd_slack(P.shape[0], eps, scale)
             try:  # a Cholesky of P + slack·I is ~25x cheaper than the eigenvalues
                 np.linalg.cholesky(Ps + slack * np.eye(P.shape[0]))
             except np.linalg.LinAlgError:
@@ -227,6 +227,27 @@ def _check_values(given):
                     f"QP.P is not positive semidefinite (smallest eigenvalue {lam:.3g}); the solvers need a convex "
                     "QP. Check the sign of P, or drop the concave part."
                 ) from None
+
+
+def psd_slack(n: int, eps, scale):
+    """Shift that P + shift·I needs to factor when P ⪰ 0 up to round-off (eigenvalues ≥ −n·eps·‖P‖)."""
+    return 100 * n * eps * scale
+
+
+def convex(d: Dense) -> jax.Array:
+    """True when P ⪰ 0 up to round-off: the traced-input twin of validation's convexity check.
+
+    On an indefinite P the step matrices can still factor (bound barriers dominate P), so both solvers
+    would converge to a KKT point that need not be the minimum, a saddle marked SOLVED. One n-square
+    Cholesky of P + `psd_slack`·I per solve tells the two apart (`InteriorPoint.check_convexity`).
+    """
+    P = jax.lax.stop_gradient(d.P)
+    if d.n == 0:
+        return jnp.ones((), bool)
+    scale = jnp.maximum(1.0, jnp.max(jnp.abs(P)))
+    shift = psd_slack(d.n, jnp.finfo(P.dtype).eps, scale)
+    L = jnp.linalg.cholesky(P + shift * jnp.eye(d.n, dtype=P.dtype), symmetrize_input=False)
+    return jnp.all(jnp.isfinite(L))
 
 
 def finite_inputs(d: Dense) -> jax.Array:
@@ -598,15 +619,19 @@ def equilibrated_solve(factor, r, refine=3):
 def solution_from(d: Dense, x, y, zk, status, iterations, pr: Products | None = None) -> Solution:
     """Assemble a `Solution` with contract residuals computed from the returned (x, y, z, z_box).
 
-    A lane is never `SOLVED` with a non-finite returned value (e.g. an overflow in the final
-    unscaling): such a lane becomes `NUMERICAL_ERROR`, whichever solver produced it. `pr`: the
-    products of (x, y, z) when the solver has them.
+    A lane with a non-finite returned value (e.g. an overflow of a diverging float32 iterate in the final
+    unscaling) becomes `NUMERICAL_ERROR` with x, y, z, z_box all zero and the residuals of that point,
+    whichever solver produced it, so that no lane returns inf or NaN. `pr`: the products of (x, y, z) when
+    the solver has them.
     """
     z, z_box = contract_duals(d, zk)
-    r = residuals(d, x, y, z, z_box, pr)
     finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(z))
     finite &= jnp.all(jnp.isfinite(z_box))
-    status = jnp.where(finite | (status != Status.SOLVED), status, Status.NUMERICAL_ERROR)
+    x, y, z, z_box = (jnp.where(finite, v, 0.0) for v in (x, y, z, z_box))
+    if pr is not None:  # the products of the zero point are zero
+        pr = jax.tree_util.tree_map(lambda v: jnp.where(finite, v, 0.0), pr)
+    r = residuals(d, x, y, z, z_box, pr)
+    status = jnp.where(finite, status, Status.NUMERICAL_ERROR)
     return Solution(
         x=x, y=y, z=z, z_box=z_box,
         status=jnp.asarray(status, jnp.int32),

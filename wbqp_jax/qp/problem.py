@@ -33,7 +33,8 @@ class Status(enum.IntEnum):
     DUAL_INFEASIBLE = 3
     """The objective is unbounded below on the feasible set (P singular along a free direction)."""
     NUMERICAL_ERROR = 4
-    """A non-finite value appeared; the returned `x` is the last finite iterate (or zeros)."""
+    """A non-finite value appeared, or a traced P is not positive semidefinite (`check_convexity`); the
+    returned `x` is the last finite iterate (or zeros)."""
 
     @property
     def message(self) -> str:
@@ -45,7 +46,8 @@ _MESSAGES = {
     Status.MAX_ITER: "iteration cap reached: raise max_iter, loosen tol, or warm start",
     Status.PRIMAL_INFEASIBLE: "primal infeasible: the constraints admit no solution; check bounds and equalities",
     Status.DUAL_INFEASIBLE: "dual infeasible: the objective is unbounded below; regularize P or add bounds",
-    Status.NUMERICAL_ERROR: "numerical error: non-finite values; check inputs and use float64 or a looser tol",
+    Status.NUMERICAL_ERROR: ("numerical error: non-finite values or a P that is not positive semidefinite; check "
+                             "the inputs (NaN, inf, sign of P), use float64 or a looser tol"),
 }
 
 

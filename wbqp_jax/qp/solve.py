@@ -34,10 +34,13 @@ def solve_qp(
       `jax.grad`, `jax.vjp`, `jax.jacrev`) with respect to every array field of `qp`, by implicit
       differentiation of the KKT conditions at the solution (derivatives of `x`, `y`, `z`, `z_box`;
       status, iterations and residuals have zero derivative; `warm_start` receives none). A lane whose
-      status is neither SOLVED nor MAX_ITER has zero derivatives.
+      status is neither SOLVED nor MAX_ITER has zero derivatives. Traced inputs that are invalid get a
+      status instead of an error: NaN or inf coefficients and a P that is not positive semidefinite
+      (`check_convexity`) give `NUMERICAL_ERROR` with x = 0, crossed bounds `PRIMAL_INFEASIBLE`.
 
     Raises:
-      ValueError: shapes are inconsistent, or a concrete (non-traced) input holds NaN, l > u, lb > ub.
+      ValueError: shapes are inconsistent, or a concrete (non-traced) input holds NaN, l > u, lb > ub,
+        an asymmetric or an indefinite P.
     """
     solver = InteriorPoint() if solver is None else solver
     diff = Implicit() if diff is None else diff

@@ -121,6 +121,12 @@ class InteriorPoint:
         iterations (to round-off: the sub-batch is another compiled program); the finished lanes stop
         costing. 0 turns it off. Solves without `vmap`, and batches whose compacted size would be under
         `batching.MIN_LANES` (8) lanes, run the plain loop.
+      check_convexity: factor P + shift·I once per solve (`kkt.convex`) and end a lane whose P is not
+        positive semidefinite as `NUMERICAL_ERROR` (x = 0). Concrete inputs are checked at the API edge
+        anyway (a `ValueError`); this catches traced ones, on which the step matrices can still factor
+        (bound barriers outweigh P's negative curvature) and the iteration would stop at a saddle point
+        reported `SOLVED`. One extra factorization against the 6–20 of a solve; turn it off only for a P
+        that is PSD by construction.
 
     float32 guarantees (tests/test_qp_float32.py): every matrix product runs at HIGHEST precision
     (TF32 on GPUs breaks the step), slacks and duals are floored at 1e-18, a lane that has converged
@@ -144,6 +150,7 @@ class InteriorPoint:
     cholesky: str = "xla"
     augment: float | None = None
     compaction: float = 0.125
+    check_convexity: bool = True
 
     def __post_init__(self):
         _check_positive(self, "max_iter", "rho_init", "delta_init", "infeasibility_tol")
@@ -186,6 +193,8 @@ class ADMM:
         every lane pays it: ~5 % on WBC levels).
       compaction: as `InteriorPoint.compaction`, in blocks of `check_every` iterations (ignored with
         `fixed_iterations`, where every lane runs to the end).
+      check_convexity: as `InteriorPoint.check_convexity` (the x-update's matrix P + σI + ρ Gᵀ G can
+        factor on an indefinite P too).
     """
 
     tol: float | None = None
@@ -200,6 +209,7 @@ class ADMM:
     infeasibility_tol: float = 1e-5
     polish: bool = True
     compaction: float = 0.125
+    check_convexity: bool = True
 
     def __post_init__(self):
         _check_positive(self, "max_iter", "rho", "sigma", "check_every", "infeasibility_tol")
