@@ -27,12 +27,16 @@ from envs.factory import compiled
 
 def check_actions(actions: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
     """Reject bad actions at the Python edge with a message that says what to do (inside jit they are clipped and flagged)."""
+    if np.iscomplexobj(actions):
+        raise ValueError("action is complex; actions are real values in [-1, 1]")
     a = np.asarray(actions, dtype=np.float64)
     if a.shape != shape:
-        if a.size == int(np.prod(shape)):
-            a = a.reshape(shape)
-        else:
-            raise ValueError(f"action has shape {np.shape(actions)}, expected {shape}")
+        # only size-1 axes may differ ((1, n) for (n,)): a reshape of any array of the right size would
+        # accept, say, the transpose of a (num_envs, action_size) batch and hand each env another's actions
+        if np.squeeze(a).shape != tuple(d for d in shape if d != 1):
+            raise ValueError(f"action has shape {np.shape(actions)}, expected {shape}"
+                             + (" (one row per env: shape (num_envs, action_size))" if len(shape) == 2 else ""))
+        a = a.reshape(shape)
     if not np.all(np.isfinite(a)):
         bad = np.argwhere(~np.isfinite(a))[:5].tolist()
         raise ValueError(f"action contains NaN or inf at indices {bad}; actions must be finite values in [-1, 1]")

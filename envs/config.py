@@ -190,6 +190,15 @@ class EnvConfig:
     """... or the torso's up axis is tilted more than this (rad) from vertical."""
 
     def __post_init__(self) -> None:
+        # "balance" / "qp" spell the enums too; the env compares them by identity, so coerce them here (a
+        # string used to match neither task: a balance action layout under walking commands and rewards)
+        for field, kind in (("task", Task), ("action", ActionKind)):
+            value = getattr(self, field)
+            try:
+                object.__setattr__(self, field, kind(value))
+            except ValueError:
+                raise ValueError(f"EnvConfig.{field} must be one of {[k.value for k in kind]} (or {kind.__name__}.X), "
+                                 f"got {value!r}") from None
         if self.episode_length < 1 or self.sim_substeps < 1:
             raise ValueError("episode_length and sim_substeps must be positive integers")
         lo, hi = self.push.impulse

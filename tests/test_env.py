@@ -191,6 +191,34 @@ def test_bad_actions_rejected_with_a_clear_error(single, bad):
         single.step(np.zeros(3, np.float32))
 
 
+def test_action_shapes_only_differ_by_size_one_axes():
+    """A batch of the right size but the wrong layout (the transpose of (num_envs, action_size)) is an error:
+    the former reshape handed each env the other's actions. Size-1 axes may come and go."""
+    from envs.batched import check_actions
+
+    a = np.stack([np.ones(9), -np.ones(9)])
+    np.testing.assert_array_equal(check_actions(a[None], (2, 9)), a)
+    np.testing.assert_array_equal(check_actions(a[:1], (9,)), a[0])
+    np.testing.assert_array_equal(check_actions(a[0][:, None], (9,)), a[0])
+    for wrong, shape in ((a.T, (2, 9)), (np.zeros(18), (2, 9)), (np.zeros((3, 3)), (9,)), (np.zeros(18), (9,))):
+        with pytest.raises(ValueError, match="shape"):
+            check_actions(wrong, shape)
+    with pytest.raises(ValueError, match="complex"):
+        check_actions(np.zeros(9, complex), (9,))
+
+
+def test_config_strings_are_the_enums():
+    """`task="walk"` used to match neither `Task.BALANCE` nor `Task.WALK` (compared by identity): a balance
+    action layout with walking commands and rewards. Strings are coerced; unknown ones raise."""
+    from envs.config import ActionKind, EnvConfig, Task
+
+    cfg = EnvConfig(task="walk", action="joint_pd")
+    assert cfg.task is Task.WALK and cfg.action is ActionKind.JOINT_PD
+    assert EnvConfig(task="walk") == EnvConfig(task=Task.WALK)
+    with pytest.raises(ValueError, match="EnvConfig.task must be one of"):
+        EnvConfig(task="run")
+
+
 def test_inside_jit_bad_actions_are_clipped_and_flagged():
     fns = compiled(CFG)
     s0 = fns.reset(jax.random.PRNGKey(0))

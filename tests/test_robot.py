@@ -330,6 +330,8 @@ def test_loader_rejects_bad_models_and_lattices():
         load_robot(HUMANOID30_XML, supports=("left_foot", "right_foot"), lattice=BoxCorners(), n_faces=2)
     with pytest.raises(ValueError, match="no MJCF file"):
         load_robot("/nonexistent/robot.xml", supports=("a",), lattice=BoxCorners())
+    with pytest.raises(ValueError, match="sequence of geom names"):
+        BoxCorners(geoms="left_sole")  # read as 9 one-letter names before
 
 
 def test_keyframeless_robot_starts_on_the_floor():
@@ -348,3 +350,9 @@ def test_keyframeless_robot_starts_on_the_floor():
     assert min(md.xpos[b][2] for b in r.support_body_ids) == pytest.approx(0.3, abs=1e-12)
     h = fx.humanoid()
     np.testing.assert_array_equal(h.keyframe_qpos(), h.mj_model.key_qpos[0])
+    # `<size nkey="3"/>` makes unnamed keyframes equal to qpos0 (Gymnasium's humanoid.xml has 5): placeholders,
+    # not a standing pose, so the robot is still set down on the floor
+    sized = xml.replace("</mujoco>", '<size nkey="3"/></mujoco>')
+    rp = load_robot(sized, supports=("fl_foot", "fr_foot", "hl_foot", "hr_foot"), lattice=np.zeros((1, 3)))
+    assert rp.mj_model.nkey == 3
+    np.testing.assert_allclose(rp.keyframe_qpos(), q, atol=1e-12)

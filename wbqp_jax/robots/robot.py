@@ -51,6 +51,11 @@ class BoxCorners:
 
     geoms: tuple[str, ...] | None = None
 
+    def __post_init__(self):
+        if isinstance(self.geoms, str):  # a lone name would be read as one-letter geom names
+            raise ValueError(f"BoxCorners.geoms must be a sequence of geom names, one per support, e.g. "
+                             f"BoxCorners(geoms=({self.geoms!r},)), got the string {self.geoms!r}")
+
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Support:
@@ -159,10 +164,15 @@ class Robot:
 
     def keyframe_qpos(self, name: str | None = None) -> np.ndarray:
         """qpos of keyframe `name`; with None the first keyframe, or `standing_qpos()` if the model has
-        none. The controller, the simulator's initial state and the envs start from `keyframe_qpos()`."""
+        none. The controller, the simulator's initial state and the envs start from `keyframe_qpos()`.
+
+        An unnamed keyframe equal to `qpos0` counts as none: `<size nkey="N"/>` makes N such placeholders
+        (Gymnasium's humanoid.xml has 5, its soles 11 cm above the floor at `qpos0`)."""
         mm = self.mj_model
         if name is None:
-            return np.array(mm.key_qpos[0], dtype=np.float64) if mm.nkey > 0 else self.standing_qpos()
+            placeholder = mm.nkey > 0 and not mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_KEY, 0) and np.array_equal(
+                mm.key_qpos[0], mm.qpos0)
+            return np.array(mm.key_qpos[0], dtype=np.float64) if mm.nkey > 0 and not placeholder else self.standing_qpos()
         return np.array(mm.key_qpos[_name2id(mm, mujoco.mjtObj.mjOBJ_KEY, name, "keyframe")], dtype=np.float64)
 
     def lattice_world(self, md: mujoco.MjData) -> list[np.ndarray]:
@@ -437,7 +447,8 @@ def _actuators(mm: mujoco.MjModel) -> dict:
         if not (np.isfinite(lo) and np.isfinite(hi)):
             raise ValueError(
                 f"actuator {aname!r} has no torque limit: set its ctrlrange or forcerange, "
-                "or the joint's actuatorfrcrange"
+                "or the joint's actuatorfrcrange (a range counts only where it is limited: ctrllimited / "
+                "forcelimited \"true\", or \"auto\" with the range given)"
             )
         if not lo < hi:
             raise ValueError(f"actuator {aname!r} has an empty torque range [{lo:g}, {hi:g}]")
