@@ -54,6 +54,24 @@ def test_eliminated_ipm_rank_deficient_A_is_a_status():
     assert int(solve_qp(qp).status) == Status.SOLVED  # the default handles it
 
 
+def test_eliminated_ipm_rows_in_different_units_and_more_rows_than_variables():
+    """Equality rows of norms 1e-3 and 1e3 (the same rows in other units): the rows are scaled before
+    the LU, so the least-squares y is exact (unscaled, A Aᵀ's regularization relative to its largest
+    diagonal wiped out the small row's dual: MAX_ITER with the dual residual at 2e-8). More rows than
+    variables (dependent by count) solve without elimination (they crashed in the LU's shapes)."""
+    n = 4
+    A = np.array([[1e-3, 0, 1, 0], [0, 1e3, 0, 1]])
+    qp = QP(P=np.eye(n), q=np.ones(n), A=A, b=A @ np.ones(n), lb=-3 * np.ones(n))
+    sol, ref = solve_qp(qp, ELIM), solve_qp(qp)
+    assert int(sol.status) == Status.SOLVED and int(ref.status) == Status.SOLVED
+    np.testing.assert_allclose(sol.x, ref.x, atol=1e-8)
+    A = np.random.default_rng(0).normal(size=(5, n))
+    qp = QP(P=np.eye(n), q=np.ones(n), A=A, b=A @ np.ones(n))
+    sol = solve_qp(qp, ELIM)
+    assert int(sol.status) == Status.SOLVED
+    np.testing.assert_allclose(sol.x, np.ones(n), atol=1e-8)
+
+
 def test_float32_linear_term_dominating_P():
     """float32, a cost dominated by its linear part (‖q‖∞ ≈ 10⁴ ‖P‖): SOLVED within the documented
     tolerance. Scaled by P alone (before `InteriorPoint.cost_ratio`) every such problem ended at

@@ -181,15 +181,17 @@ def _mean_compl(s, z, mask, m=None):
 
 @pytree_dataclass
 class _Elimination:
-    """x = x_p + Z w with A Z = 0, A x_p = b, from an LU with partial pivoting of Aᵀ.
+    """x = x_p + Z w with A Z = 0, A x_p = b, from an LU with partial pivoting of Âᵀ.
 
-    With Aᵀ[perm] = L U, L = [L1; L2] (unit lower, |L| ≤ 1), the permuted x̃ = x[perm] satisfies
-    A x = Uᵀ (L1ᵀ x̃₁ + L2ᵀ x̃₂), so Z̃ = [−L1⁻ᵀ L2ᵀ; I] and x̃_p = [L1⁻ᵀ U⁻ᵀ b; 0].
+    Â = diag(e) A, b̂ = e ∘ b have rows of unit norm (same solutions). With Âᵀ[perm] = L U,
+    L = [L1; L2] (unit lower, |L| ≤ 1), the permuted x̃ = x[perm] satisfies
+    Â x = Uᵀ (L1ᵀ x̃₁ + L2ᵀ x̃₂), so Z̃ = [−L1⁻ᵀ L2ᵀ; I] and x̃_p = [L1⁻ᵀ U⁻ᵀ b̂; 0].
     """
 
     Z: jax.Array        # (n, n − m_eq)
     x_p: jax.Array      # (n,)
-    L_AAt: jax.Array    # Cholesky factor of A Aᵀ: y from stationarity by least squares
+    L_AAt: jax.Array    # Cholesky factor of Â Âᵀ (Â = diag(e) A): y from stationarity by least squares
+    e: jax.Array        # (m_eq,) row scaling of A: y = e ∘ ŷ
     perm: jax.Array     # x̃ = x[perm]; w = x̃[m_eq:] since Z̃'s lower block is I
     full_rank: jax.Array
 
@@ -219,22 +221,29 @@ def _unit_upper_solve(U, R):
 
 def _eliminate(d0: Dense, dtype):
     n, m = d0.n, d0.m_eq
-    lu, _, perm = jax.lax.linalg.lu(d0.A.T)
+    # Rows scaled to unit norm (E A x = E b has the same Z and x_p): the rank test compares pivots
+    # with the largest one, and A Aᵀ gets a regularization relative to its largest diagonal, so rows
+    # of different units (norms 1e-3 and 1e3) were taken for dependent or left y's small rows
+    # wrong (dual residual stuck at 2e-8, MAX_ITER).
+    e = jnp.sqrt(jnp.sum(d0.A * d0.A, axis=1))
+    e = 1.0 / jnp.where(e > 0, e, 1.0)
+    A, b = e[:, None] * d0.A, e * d0.b
+    lu, _, perm = jax.lax.linalg.lu(A.T)
     L = jnp.tril(lu[:, :m], -1) + jnp.eye(n, m, dtype=dtype)
     U = jnp.triu(lu[:m, :m])
     L1, L2 = L[:m], L[m:]
     X = _unit_upper_solve(L1.T, L2.T)
     Zt = jnp.concatenate([-X, jnp.eye(n - m, dtype=dtype)])
-    t = jax.scipy.linalg.solve_triangular(U.T, d0.b, lower=True)
+    t = jax.scipy.linalg.solve_triangular(U.T, b, lower=True)
     xt1 = jax.scipy.linalg.solve_triangular(L1.T, t, lower=False, unit_diagonal=True)
     xt = jnp.concatenate([xt1, jnp.zeros(n - m, dtype)])
     Z = jnp.zeros((n, n - m), dtype).at[perm].set(Zt)
     x_p = jnp.zeros(n, dtype).at[perm].set(xt)
     du = jnp.abs(jnp.diag(U))
     thr = (1e-10 if np.dtype(dtype) == np.float64 else 1e-5) * jnp.maximum(jnp.max(du), 1e-30)
-    AAt = mm(d0.A, d0.A.T)
+    AAt = mm(A, A.T)
     L_AAt = kkt.chol_factor(AAt + jnp.eye(m, dtype=dtype) * 1e-14 * jnp.max(jnp.abs(jnp.diag(AAt))))
-    el = _Elimination(Z=Z, x_p=x_p, L_AAt=L_AAt, perm=perm, full_rank=jnp.all(du > thr))
+    el = _Elimination(Z=Z, x_p=x_p, L_AAt=L_AAt, e=e, perm=perm, full_rank=jnp.all(du > thr))
     inf = jnp.full((n - m,), jnp.inf, dtype)
     CZ, Cxp = mm(d0.C, Z), mm(d0.C, x_p)
     red = Dense(
@@ -261,7 +270,9 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         ok_inputs &= kkt.convex(d0)
     bnd0 = kkt.bounds(d0)
     n0, me0, mi0 = d0.n, d0.m_eq, d0.m_in
-    elim = cfg.eliminate_equalities and me0 > 0
+    # More rows than variables cannot all be independent and leave no null space to iterate in (the
+    # LU's blocks have negative sizes): such a problem is solved without elimination.
+    elim = cfg.eliminate_equalities and 0 < me0 <= n0
     if elim:
         d1, el = _eliminate(d0, dtype)
         ok_inputs &= el.full_rank
@@ -304,7 +315,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     def y_from_stationarity(x, z0g, with_q=True):
         # least-squares y of Aᵀy = −(P x + q − Jᵀz)
         g = mm(d0.P, x) + (d0.q if with_q else 0.0) - kkt.JT_apply(d0, z0g)
-        return -kkt.chol_solve(el.L_AAt, mm(d0.A, g))
+        return -el.e * kkt.chol_solve(el.L_AAt, el.e * mm(d0.A, g))
 
     def lift(x, y, z, affine=True):
         """Iterate of d → (x, y, group duals) of d0; `affine=False` for differences of iterates."""

@@ -96,7 +96,10 @@ class InteriorPoint:
         by an LU with partial pivoting of Aᵀ), so each step factors an (n − m_eq)-square matrix
         instead of an n-square one and AᵀA/δ disappears from it; the bounds become general rows
         of Z. Faster when there are many equality rows; requires `A` to have full row rank (a
-        rank-deficient `A` returns `NUMERICAL_ERROR` with this option: use the default then).
+        rank-deficient `A` returns `NUMERICAL_ERROR` with this option: use the default then; an `A`
+        with more rows than columns is solved without elimination). The rows of `A` are scaled to
+        unit norm first, so rows in different units are neither taken for dependent nor lose their
+        duals' precision.
       kkt: `"normal"` or `"schur"` (see above); None → "normal" in float64, "schur" in float32.
         Both solve the same regularized Newton system, so the iterates agree up to rounding.
       augment: weight γ of the augmented-Lagrangian term of the Schur form, in units of A's largest
