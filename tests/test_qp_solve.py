@@ -372,12 +372,13 @@ def test_diverging_float32_lane_returns_zeros_not_inf():
         np.testing.assert_allclose(float(sol.dual_residual), float(jnp.max(jnp.abs(qp.q))), rtol=1e-6)
 
 
-@pytest.mark.parametrize("solver", ["ipm", "admm"])
+@pytest.mark.parametrize("solver", ["ipm", "admm", "admm_fixed"])
 def test_traced_impossible_bounds_are_primal_infeasible(solver):
-    """Concrete crossed bounds raise at the API edge; traced ones (inside jit/vmap) get a status, lane by lane."""
+    """Concrete crossed bounds raise at the API edge; traced ones (inside jit/vmap) get a status, lane by lane.
+    ADMM's fixed-iteration mode keeps the up-front status (its blocks ran on and ended the lanes MAX_ITER)."""
     from wbqp_jax.qp import ADMM
 
-    cfg = InteriorPoint() if solver == "ipm" else ADMM()
+    cfg = {"ipm": InteriorPoint(), "admm": ADMM(), "admm_fixed": ADMM(max_iter=100, fixed_iterations=True)}[solver]
     inf = np.inf
     lb = np.array([[-1.0, -1.0], [1.0, -1.0], [inf, -1.0], [-1.0, -1.0], [-1.0, -1.0]])
     ub = np.array([[1.0, 1.0], [0.0, 1.0], [inf, 1.0], [1.0, 1.0], [1.0, -inf]])

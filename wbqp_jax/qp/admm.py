@@ -202,8 +202,10 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
         # Constant cost (RL loops): exactly n_blocks blocks, the last block's verdict is the status.
         def fixed_body(_, st):
             nxt = block(st)
-            # a lane that already failed numerically keeps its last finite iterate
-            return jax.tree_util.tree_map(lambda a, b: jnp.where(st.status == Status.NUMERICAL_ERROR, b, a), nxt, st)
+            # a lane that already failed numerically keeps its last finite iterate, and one with crossed
+            # bounds its up-front PRIMAL_INFEASIBLE (no block can certify it: it ended MAX_ITER)
+            stop = (st.status == Status.NUMERICAL_ERROR) | crossed
+            return jax.tree_util.tree_map(lambda a, b: jnp.where(stop, b, a), nxt, st)
 
         st = jax.lax.fori_loop(0, n_blocks, fixed_body, state)
     else:
