@@ -60,6 +60,28 @@ def test_warm_start_cuts_iterations():
     assert int(same.iterations) <= 1 and int(same.status) == Status.SOLVED
 
 
+def test_non_finite_warm_starts_are_ignored_entrywise():
+    """±inf and NaN entries of a warm start count as 0 for both solvers (±inf became ±max float, whose
+    first products overflowed: NUMERICAL_ERROR on a solvable problem), also where a float64 warm start
+    overflows in its cast to a float32 problem."""
+    from wbqp_jax.qp import ADMM
+
+    qp, _ = planted(np.random.default_rng(3), 6, 2, 3)
+    for cfg in (InteriorPoint(), ADMM()):
+        f = jax.jit(lambda p, w, cfg=cfg: solve_qp(p, cfg, warm_start=w))
+        cold = jax.jit(lambda p, cfg=cfg: solve_qp(p, cfg))(qp)
+        for v in (np.inf, -np.inf, np.nan):
+            bad = jax.tree_util.tree_map(lambda a: jnp.full_like(a, v), cold)
+            warm = f(qp, cold.replace(x=bad.x, y=bad.y, z=bad.z, z_box=bad.z_box))
+            assert int(warm.status) == Status.SOLVED, (cfg, v, int(warm.status))
+            np.testing.assert_allclose(warm.x, cold.x, atol=1e-6)
+        qp32 = jax.tree_util.tree_map(lambda a: jnp.asarray(a, jnp.float32), qp)
+        cold32 = solve_qp(qp32, cfg)
+        warm = solve_qp(qp32, cfg, warm_start=cold.replace(x=jnp.full_like(cold.x, 1e300)))
+        assert int(warm.status) == Status.SOLVED, (cfg, int(warm.status))
+        np.testing.assert_allclose(warm.x, cold32.x, atol=3e-3)
+
+
 def test_warm_start_shape_is_validated():
     qp, _ = planted(np.random.default_rng(34), 5, 1, 2)
     sol = solve_qp(qp)

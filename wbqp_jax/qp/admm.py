@@ -144,9 +144,9 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
         x0 = jnp.zeros(n, dtype)
         y0 = jnp.zeros(me + mi + n, dtype)
     else:
-        x0 = jnp.nan_to_num(warm.x).astype(dtype) / sc.D
-        y0 = jnp.concatenate(kkt.scale_duals(
-            sc, *(jnp.nan_to_num(v).astype(dtype) for v in (warm.y, warm.z, warm.z_box))))
+        xw, yw, zw, zbw = kkt.warm_point(warm, dtype)
+        x0 = xw / sc.D
+        y0 = jnp.concatenate(kkt.scale_duals(sc, yw, zw, zbw))
     z0 = jnp.clip(At(x0), lo, hi)
     r0 = kkt.residuals(d, *unscale(x0, y0))
     conv0 = kkt.converged(r0, tol, rtol) & (warm is not None)

@@ -35,8 +35,8 @@ active and done lanes keep their state unchanged (select by the per-lane predica
 converged float32 lane from drifting. Once few lanes are left (`InteriorPoint.compaction`) they finish
 in a smaller batch (`batching.while_loop`), so the done lanes stop costing iterations. A step that produces a
 non-finite value is rejected and ends that lane with `NUMERICAL_ERROR`, unless δ's floor had been lowered
-(`DELTA_STALL_F64`): then the lane goes back to its last finite iterate at δ_min and goes on, without
-lowering again.
+(`DELTA_STALL_F64`): then the lane goes back to its last finite iterate at δ_min and goes on; a later stall
+lowers the floor less far (`STALL_BACKOFF`).
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ class IPState:
     delta_floor: jax.Array  # current floor of δ: prm.delta_min, lowered while the primal residual stalls
     primal: jax.Array       # primal residual of the iterate (contract units), for the stall test
     stalls: jax.Array       # consecutive iterations of that stall
-    lowerable: jax.Array    # the floor may still be lowered (False once a lowered factor failed)
+    stall_floor: jax.Array  # the floor a stall lowers δ's to (raised STALL_BACKOFF× after a failed factor there)
     k: jax.Array
     status: jax.Array
     done: jax.Array
@@ -102,7 +102,15 @@ residual stuck at 1e-5, MAX_ITER; PIQP declared it infeasible); with the floor d
 a stall it solves in 71 iterations (benchmarks/RESULTS.md, "Other robots"). At 1e-14 the normal form's
 AᵀA/δ lost that factor (NUMERICAL_ERROR). It can be lost at 1e-12 too (36 equality rows of rank 18, an
 `Pinning.EQUALITY` level with a repeated task row): a non-finite step at a lowered floor sends the lane back
-to δ_min for good (tests/test_qp_solve.py::test_failed_factor_at_a_lowered_delta_floor_goes_back)."""
+to δ_min (tests/test_qp_solve.py::test_failed_factor_at_a_lowered_delta_floor_goes_back), and a later
+stall tries a floor STALL_BACKOFF× higher."""
+STALL_BACKOFF = 100.0
+"""After a non-finite step at a lowered floor, the next stall lowers δ's floor only to this many times the
+floor that failed (1e-12 → 1e-10 → δ_min: off). Gymnasium's ant standing on four point feet pins its 12 foot
+rows and 3 COM rows over 14 dofs (rank 13); the posture level stalls at a primal residual of 7e-8, its factor
+at 1e-12 fails, and with the floor left at δ_min for good it needed about 100 iterations (MAX_ITER at the
+stack's 50); lowered to 1e-10 after the failure it solves in about 20
+(tests/test_other_robots.py::test_ant_row_pins_are_exactly_dependent)."""
 STALL_STEPS = 3
 """Iterations in a row with δ at its floor that count as a stall: the primal residual above STUCK_RATE× its
 last value, or (before convergence) a full step (α ≥ SLOW_ALPHA) that cut it by less than SLOW_RATE. With 1,
@@ -500,9 +508,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         z0 = mask * jnp.sqrt(_mean_compl(s0, mask, mask) / s0)
     else:
         # Interior push of a previous solution: slacks and duals at least `margin` from 0.
-        xw = jnp.where(jnp.isfinite(warm.x), warm.x, 0.0).astype(dtype)
-        yw = jnp.where(jnp.isfinite(warm.y), warm.y, 0.0).astype(dtype)
-        zc, zb = jnp.nan_to_num(warm.z).astype(dtype), jnp.nan_to_num(warm.z_box).astype(dtype)
+        xw, yw, zc, zb = kkt.warm_point(warm, dtype)
         # A warm point that already meets the tolerance is returned as is (0 iterations).
         raw_ok = kkt.converged(kkt.residuals(d0, xw, yw, zc, zb), tol, rtol)
         zg0 = kkt.group_duals(d0, zc, zb)
@@ -532,7 +538,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
                          [Status.NUMERICAL_ERROR, Status.PRIMAL_INFEASIBLE, Status.SOLVED], Status.MAX_ITER)
     state = IPState(
         x=x0, y=y0, s=s0, z=z0, rho=rho0, delta=delta0, delta_floor=jnp.asarray(prm.delta_min, dtype),
-        primal=r0.primal, stalls=jnp.zeros((), jnp.int32), lowerable=jnp.ones((), bool), k=jnp.zeros((), jnp.int32),
+        primal=r0.primal, stalls=jnp.zeros((), jnp.int32), stall_floor=jnp.asarray(prm.delta_stall, dtype),
+        k=jnp.zeros((), jnp.int32),
         status=status0.astype(jnp.int32), done=(~ok_inputs) | impossible | conv0, pr=pr0,
     )
 
@@ -589,14 +596,15 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         # on the WBC cascade (128 benchmark states, cascade_bits.py) no iterate changes.
         stuck = (r.primal > tol + rtol * r.primal_scale) & (r.primal > STUCK_RATE * st.primal)
         slow = ~conv & (alpha >= SLOW_ALPHA) & (r.primal > SLOW_RATE * st.primal)
-        stalling = (stuck | slow) & (st.delta <= st.delta_floor) & (st.delta_floor > prm.delta_stall) & st.lowerable
+        stalling = (stuck | slow) & (st.delta <= st.delta_floor) & (st.delta_floor > st.stall_floor)
         stalls = jnp.where(stalling, st.stalls + 1, 0)
         lower = stalls >= STALL_STEPS
-        delta_floor = jnp.where(lower, prm.delta_stall, st.delta_floor)
+        delta_floor = jnp.where(lower, st.stall_floor, st.delta_floor)
         delta = jnp.where(lower, delta_floor, delta)
         stalls = jnp.where(lower, 0, stalls)
         # A non-finite step from a factor at a lowered floor (rank-deficient A: AᵀA/δ lost P) is not
-        # the end: the lane goes back to the last finite iterate and δ_min, and never lowers again.
+        # the end: the lane goes back to the last finite iterate and δ_min, and a later stall lowers the
+        # floor only to STALL_BACKOFF× the one that failed (never again once that reaches δ_min).
         retreat = ~finite & (st.delta_floor < prm.delta_min)
         failed = ~finite & ~retreat
         conv, pinf, dinf = conv & finite, pinf & finite, dinf & finite
@@ -607,12 +615,12 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         ).astype(jnp.int32)
         done = failed | conv | pinf | dinf
         new = IPState(x=x, y=y, s=s, z=z, rho=rho, delta=delta, delta_floor=delta_floor, primal=r.primal,
-                      stalls=stalls, lowerable=st.lowerable, k=k, status=status, done=done, pr=pr)
+                      stalls=stalls, stall_floor=st.stall_floor, k=k, status=status, done=done, pr=pr)
         # A non-finite step is rejected: keep the last finite iterate (but count and flag it).
         keep = jax.tree_util.tree_map(lambda a, b: jnp.where(finite, a, b), new, st)
         delta_min = jnp.asarray(prm.delta_min, st.delta.dtype)
         back = keep.replace(delta_floor=delta_min, delta=jnp.maximum(st.delta, delta_min), stalls=jnp.zeros_like(stalls),
-                            lowerable=jnp.zeros((), bool))
+                            stall_floor=jnp.minimum(STALL_BACKOFF * st.delta_floor, delta_min))
         keep = jax.tree_util.tree_map(lambda a, b: jnp.where(retreat, a, b), back, keep)
         return keep.replace(k=k, status=status, done=done)
 

@@ -281,6 +281,17 @@ def sanitize(d: Dense) -> Dense:
     )
 
 
+def warm_point(ws: Solution, dtype):
+    """(x, y, z, z_box) of a warm start in `dtype`, every non-finite entry (also one that overflows in
+    the cast) replaced by 0. `nan_to_num` turned ±inf into ±max float, which overflowed the first
+    products: a solvable problem ended NUMERICAL_ERROR."""
+    def clean(v):
+        v = jnp.asarray(v).astype(dtype)
+        return jnp.where(jnp.isfinite(v), v, 0.0)
+
+    return clean(ws.x), clean(ws.y), clean(ws.z), clean(ws.z_box)
+
+
 # ----------------------------------------------------------------------------------------------
 # One-sided constraint groups.
 
