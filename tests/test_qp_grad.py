@@ -203,6 +203,29 @@ def test_hessian_matches_differences_of_the_gradient():
     np.testing.assert_allclose(H, H.T, atol=1e-9)
 
 
+@pytest.mark.parametrize("solver", ["ipm", "admm"])
+def test_hessian_with_respect_to_P_next_to_infinite_bounds(solver):
+    """Second order runs forward mode through the solver's loop, where the Ruiz scaling depends on P: an
+    infinite bound scaled by it had the tangent ∞ · dD = NaN, and ADMM's clip to [l̃, ũ] passed it on
+    (jax.hessian with respect to P all NaN, silently)."""
+    from wbqp_jax.qp import ADMM
+
+    qp, _ = planted(np.random.default_rng(0), 5, 1, 3, n_active_in=1, n_active_box=1)
+    assert not np.all(np.isfinite(qp.lb))
+    cfg = SOLVER if solver == "ipm" else ADMM(tol=1e-10, max_iter=20000)
+    w = np.random.default_rng(1).standard_normal(5)
+
+    def f(p):
+        return jnp.dot(w, solve_qp(qp.replace(P=jnp.asarray(qp.P) + jnp.diag(p)), cfg).x)
+
+    p0 = jnp.zeros(5)
+    H = jax.jit(jax.hessian(f))(p0)
+    g, eps = jax.jit(jax.grad(f)), 1e-5
+    H_fd = np.stack([(g(p0 + eps * e) - g(p0 - eps * e)) / (2 * eps) for e in np.eye(5)])
+    assert np.all(np.isfinite(np.asarray(H)))
+    np.testing.assert_allclose(H, H_fd, atol=1e-6)
+
+
 def test_derivatives_of_an_empty_problem_are_empty():
     # a QP without variables or rows: nothing to factor, both modes return empty derivatives
     qp = QP(P=np.zeros((0, 0)), q=np.zeros(0))

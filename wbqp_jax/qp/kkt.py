@@ -155,6 +155,10 @@ def canonicalize(qp: QP) -> Dense:
     for name, value in given.items():
         if jnp.issubdtype(value.dtype, jnp.complexfloating):
             raise ValueError(f"QP.{name} is complex; the QP must be real.")
+        if not (jnp.issubdtype(value.dtype, jnp.number) or jnp.issubdtype(value.dtype, jnp.bool_)):
+            # object arrays (e.g. of None) and strings; jnp.issubdtype would send them to numpy's isnan
+            raise ValueError(f"QP.{name} holds {value.dtype} values, not numbers: give a float array (np.inf "
+                             "for a missing bound, 0 for a missing coefficient).")
     if jnp.dtype(dtype).itemsize < 4:
         raise ValueError(f"QP fields are {jnp.dtype(dtype).name}; the solvers run in float32 or float64 (the "
                          "factorizations have no half-precision kernels): cast with .astype(jnp.float32).")
@@ -512,10 +516,18 @@ def ruiz(d: Dense, iters: int = 10, cost_ratio: float = 1.0):
     cost = jnp.where(p_norm < 1e-4, q_norm, jnp.maximum(p_norm, q_norm / cost_ratio))
     c = 1.0 / jnp.clip(jnp.where(cost < 1e-4, 1.0, cost), 1e-4, 1e4)
     scaled = Dense(
-        P=c * P, q=c * q, A=A, b=E_eq * d.b, C=C, l=E_in * d.l, u=E_in * d.u,
-        lb=d.lb / D, ub=d.ub / D,
+        P=c * P, q=c * q, A=A, b=E_eq * d.b, C=C, l=_scale_bound(d.l, E_in), u=_scale_bound(d.u, E_in),
+        lb=_scale_bound(d.lb, 1.0 / D), ub=_scale_bound(d.ub, 1.0 / D),
     )
     return scaled, Scaling(D=D, E_eq=E_eq, E_in=E_in, c=c)
+
+
+def _scale_bound(v, f):
+    """f ∘ v with the infinite entries of v left as they are: their derivative is 0, not ∞ · df = NaN
+    (the scaling depends on P, A, C, so forward mode through ADMM's clip to [l̃, ũ] gave NaN tangents,
+    and with them jax.hessian with respect to P)."""
+    fin = jnp.isfinite(v)
+    return jnp.where(fin, jnp.where(fin, v, 0.0) * f, v)
 
 
 def no_scaling(d: Dense) -> Scaling:

@@ -34,7 +34,10 @@ def solve_qp(
       `jax.grad`, `jax.vjp`, `jax.jacrev`) with respect to every array field of `qp`, by implicit
       differentiation of the KKT conditions at the solution (derivatives of `x`, `y`, `z`, `z_box`;
       status, iterations and residuals have zero derivative; `warm_start` receives none). A lane whose
-      status is neither SOLVED nor MAX_ITER has zero derivatives. Traced inputs that are invalid get a
+      status is neither SOLVED nor MAX_ITER has zero derivatives. Second order is forward over
+      reverse (`jax.hessian`, `jax.jacfwd(jax.grad(f))`): the tangent rule is differentiated in forward
+      mode through the solver's loop; reverse over reverse (`jax.grad` of `jax.grad`) raises JAX's
+      "Reverse-mode differentiation does not work for lax.while_loop" error. Traced inputs that are invalid get a
       status instead of an error: NaN or inf coefficients and a P that is not positive semidefinite
       (`check_convexity`) give `NUMERICAL_ERROR` with x = 0, crossed bounds `PRIMAL_INFEASIBLE`.
 
