@@ -6,6 +6,7 @@ consistency is checked against C MuJoCo's mass matrix, bias forces and body Jaco
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import jax
@@ -33,7 +34,9 @@ def _setup(name):
     feet = tuple(Task(dyn.frame(robot, s, pos=s.points[0] if point_feet else None), name=s.name)
                  for s in robot.supports)
     com, posture = wb.ComTask(), wb.PostureTask.create(robot)
-    stack = wb.Stack(levels=(feet, (com,), (posture,)))
+    # The ant's 12 foot rows and 3 COM rows over its 14 dofs are exactly dependent (rank 13: 2-dof legs),
+    # the case `orthogonal_pins` is for (`test_ant_row_pins_are_exactly_dependent`).
+    stack = wb.Stack(levels=(feet, (com,), (posture,)), orthogonal_pins=name == "ant")
 
     def inputs(m, qpos, qvel, active):
         d = dyn.forward_terms(m, mjx.make_data(m).replace(qpos=qpos, qvel=qvel))
@@ -91,10 +94,32 @@ def test_full_formulation_agrees_on_other_robots(name):
     robot, stack, inputs, qpos, qvel = _setup(name)
     terms, tasks = inputs(robot.m, qpos, qvel, jnp.ones(robot.N_S))
     red = _solve(stack)(terms, tasks)
-    full = _solve(wb.Stack(levels=stack.levels, formulation="full"))(terms, tasks)
+    full = _solve(dataclasses.replace(stack, formulation="full"))(terms, tasks)
     assert np.all(np.asarray(full.status) == wb.Status.SOLVED), full.status
     for a, b in ((red.tau, full.tau), (red.qdd, full.qdd), (red.F_s, full.F_s)):
         np.testing.assert_allclose(a, b, atol=1e-4 * (1 + float(jnp.max(jnp.abs(b)))))
+
+
+def test_ant_row_pins_are_exactly_dependent():
+    """Pinned row by row, the ant's feet and COM bands fence two directions only through exact
+    dependencies, so the posture level needs huge duals: the interior point may end at MAX_ITER (about
+    100 iterations to converge, against 11 with orthogonal pins). The answer is still accepted, physically
+    consistent, and its task errors and achieved higher levels match the orthogonal-pins one (whose rotated
+    band is slightly tighter)."""
+    robot, stack, inputs, qpos, qvel = _setup("ant")
+    terms, tasks = inputs(robot.m, qpos, qvel, jnp.ones(robot.N_S))
+    J = np.concatenate([np.asarray(tasks[f.name].J) for f in stack.levels[0]] + [np.asarray(tasks["com"].J)])
+    assert J.shape == (15, robot.nv) and np.linalg.matrix_rank(J) == 13
+    rows = _solve(dataclasses.replace(stack, orthogonal_pins=False))(terms, tasks)
+    orth = _solve(stack)(terms, tasks)
+    assert np.all(np.asarray(orth.status) == wb.Status.SOLVED) and int(orth.iterations[-1]) < 25, orth.iterations
+    assert set(np.asarray(rows.status).tolist()) <= {wb.Status.SOLVED, wb.Status.MAX_ITER}, rows.status
+    assert not np.any(np.asarray(rows.fallback)) and _c_dynamics_residual(robot, qpos, qvel, rows) < 1e-6
+    np.testing.assert_allclose(rows.task_error, orth.task_error, rtol=1e-3, atol=1e-5)
+    # the feet stay put either way; the torques may differ (four feet's internal forces are set by the
+    # small final regularization alone, so tiny band differences move them)
+    for a, b in zip(rows.achieved[:2], orth.achieved[:2]):
+        np.testing.assert_allclose(a, b, atol=1e-4)
 
 
 def test_batched_contact_states_on_the_quadruped():

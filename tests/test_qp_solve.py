@@ -426,6 +426,12 @@ def test_validation_messages():
         solve_qp(QP(P=P, q=np.array([0.0, np.nan, 0.0])))
     with pytest.raises(ValueError, match="only the bounds"):
         solve_qp(QP(P=P, q=np.array([0.0, np.inf, 0.0])))
+    with pytest.raises(ValueError, match="QP.lb holds object values, not numbers"):  # not numpy's isnan TypeError
+        solve_qp(QP(P=P, lb=np.array([None, 0.0, None], dtype=object)))
+    with pytest.raises(ValueError, match="QP.q holds <U1 values"):
+        solve_qp(QP(P=P, q=["a", "b", "c"]))
+    with pytest.raises(ValueError, match="QP.q is complex"):
+        solve_qp(QP(P=P, q=np.array([1j, 0.0, 0.0])))
     with pytest.raises(ValueError, match="give C as well"):
         solve_qp(QP(P=P, l=np.zeros(3)))
     with pytest.raises(ValueError, match="not symmetric"):

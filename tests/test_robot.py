@@ -277,6 +277,18 @@ def test_option_overrides_leave_a_passed_model_alone():
     assert r.mj_model.opt.timestep == 0.004 and given.opt.timestep == 0.002
 
 
+@pytest.mark.parametrize("key, value, message", [
+    ("timestep", "fast", r"option_overrides\['timestep'\]='fast' is invalid: mj_model.opt.timestep takes float"),
+    ("timestep", float("nan"), r"timestep takes float .*must be finite"),
+    ("solver", "newton", r"opt.solver takes int .*mujoco.mjtSolver.mjSOL_NEWTON"),
+    ("gravity", (0.0, -9.81), r"opt.gravity takes an array of shape \(3,\)"),
+    ("timestp", 0.001, r"unknown MuJoCo option 'timestp'; valid options: .*'timestep'"),
+])
+def test_bad_option_overrides_say_what_the_option_takes(key, value, message):
+    with pytest.raises(ValueError, match=message):
+        load_robot(_BOX_BOT, supports=("sole",), lattice=BoxCorners(), option_overrides={key: value})
+
+
 def test_loader_explicit_lattice_per_support():
     pts = np.random.default_rng(0).normal(size=(2, 3, 3)) * 0.05
     r = load_robot(HUMANOID30_XML, supports=("left_foot", "right_foot"), lattice=pts)

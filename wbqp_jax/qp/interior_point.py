@@ -605,7 +605,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         # A non-finite step from a factor at a lowered floor (rank-deficient A: AᵀA/δ lost P) is not
         # the end: the lane goes back to the last finite iterate and δ_min, and a later stall lowers the
         # floor only to STALL_BACKOFF× the one that failed (never again once that reaches δ_min).
-        retreat = ~finite & (st.delta_floor < prm.delta_min)
+        lowered = st.delta_floor < prm.delta_min
+        retreat = ~finite & lowered
         failed = ~finite & ~retreat
         conv, pinf, dinf = conv & finite, pinf & finite, dinf & finite
         status = jnp.select(

@@ -272,9 +272,7 @@ def load_robot(
     if servos == "convert":
         _servos_to_motors(mm)
     for key, value in (option_overrides or {}).items():
-        if not hasattr(mm.opt, key):
-            raise ValueError(f"unknown MuJoCo option {key!r}")
-        setattr(mm.opt, key, value)
+        _set_option(mm.opt, key, value)
 
     if mm.njnt == 0 or mm.jnt_type[0] != mujoco.mjtJoint.mjJNT_FREE or mm.jnt_dofadr[0] != 0:
         raise ValueError("the model must have a free joint as its first joint (floating base)")
@@ -323,6 +321,27 @@ def load_robot(
         mu=float(mu),
         n_faces=n_faces,
     )
+
+
+def _set_option(opt: mujoco.MjOption, key: str, value) -> None:
+    """Set `mj_model.opt.<key>`, with an error naming the option and its current value's type."""
+    if not hasattr(opt, key):
+        valid = sorted(k for k in dir(opt) if not k.startswith("_") and not callable(getattr(opt, k)))
+        raise ValueError(f"unknown MuJoCo option {key!r}; valid options: {valid}")
+    current = getattr(opt, key)
+    kind = f"an array of shape {np.shape(current)}" if np.ndim(current) else type(current).__name__
+    hint = "; enums are integers such as mujoco.mjtSolver.mjSOL_NEWTON" if kind == "int" else ""
+    problem = f"option_overrides[{key!r}]={value!r} is invalid: mj_model.opt.{key} takes {kind} (now {current!r}){hint}"
+    try:
+        finite = np.all(np.isfinite(np.asarray(value, dtype=float)))
+    except (TypeError, ValueError):
+        finite = True  # not a number: the setter below reports it
+    if not finite:  # MuJoCo would take a NaN timestep or gravity and simulate garbage
+        raise ValueError(f"{problem}; it must be finite")
+    try:
+        setattr(opt, key, value)
+    except (TypeError, ValueError):  # pybind's message prints the whole MjOption, not the cause
+        raise ValueError(problem) from None
 
 
 def _as_mj_model(xml_or_path) -> mujoco.MjModel:
