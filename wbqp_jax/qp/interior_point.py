@@ -106,11 +106,13 @@ to δ_min (tests/test_qp_solve.py::test_failed_factor_at_a_lowered_delta_floor_g
 stall tries a floor STALL_BACKOFF× higher."""
 STALL_BACKOFF = 100.0
 """After a non-finite step at a lowered floor, the next stall lowers δ's floor only to this many times the
-floor that failed (1e-12 → 1e-10 → δ_min: off). Gymnasium's ant standing on four point feet pins its 12 foot
-rows and 3 COM rows over 14 dofs (rank 13); the posture level stalls at a primal residual of 7e-8, its factor
-at 1e-12 fails, and with the floor left at δ_min for good it needed about 100 iterations (MAX_ITER at the
-stack's 50); lowered to 1e-10 after the failure it solves in about 20
-(tests/test_other_robots.py::test_ant_row_pins_are_exactly_dependent)."""
+floor that failed (1e-12 → 1e-10 → δ_min: off). Gymnasium's ant standing on four point feet pins 12 foot
+rows and 3 COM rows over 14 dofs (rank 13). Its posture level (`hierarchy.level_problem`) stalls at a primal
+residual of 7e-8, the factor at 1e-12 fails, and with the floor left at δ_min for good it needed 67
+iterations; lowered to 1e-10 after the failure it solves in 23. In the hierarchy's own variable scaling
+the factor at 1e-12 does not fail but loses the dual residual (2e-8 → 3e-4): still MAX_ITER at 50, the
+case `Stack.orthogonal_pins` is for (tests/test_other_robots.py::test_ant_row_pins_are_exactly_dependent).
+A rule that retreated on such growth broke the thin-band tests (tests/test_qp_solve.py), so there is none."""
 STALL_STEPS = 3
 """Iterations in a row with δ at its floor that count as a stall: the primal residual above STUCK_RATE× its
 last value, or (before convergence) a full step (α ≥ SLOW_ALPHA) that cut it by less than SLOW_RATE. With 1,
