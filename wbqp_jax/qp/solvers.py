@@ -182,12 +182,13 @@ class ADMM:
 
     Attributes:
       tol, rtol: stopping tolerances (see module docstring); `None` picks dtype defaults.
-      max_iter: iteration cap.
+      max_iter: iteration cap, rounded up to a multiple of `check_every` (iterations run in blocks of
+        that many between checks; `Solution.iterations` reports the count run).
       rho: initial step size ρ; sigma: primal proximal weight σ; alpha: over-relaxation α ∈ (0, 2).
       adaptive_rho: rescale ρ every `check_every` iterations by sqrt(‖r_prim‖/‖r_dual‖) (OSQP rule).
       check_every: iterations between termination checks / ρ updates (each block reuses one factor).
-      fixed_iterations: run exactly `max_iter` iterations (no early exit, constant cost: for RL loops);
-        status is still computed at the end.
+      fixed_iterations: run all of `max_iter` (rounded up as above) iterations: no early exit, constant
+        cost, for RL loops; status is still computed at the end.
       infeasibility_tol: tolerance of OSQP's infeasibility certificates (with the same
         `kkt.CERT_RADIUS` condition as the interior point's).
       polish: when a lane ends at `max_iter`, guess its active rows from the last iterate and solve the
