@@ -11,6 +11,8 @@ import dataclasses
 import enum
 import math
 
+from wbqp_jax._pytree import coerce_enums
+
 
 class Task(enum.Enum):
     """What the robot is asked to do."""
@@ -192,13 +194,7 @@ class EnvConfig:
     def __post_init__(self) -> None:
         # "balance" / "qp" spell the enums too; the env compares them by identity, so coerce them here (a
         # string used to match neither task: a balance action layout under walking commands and rewards)
-        for field, kind in (("task", Task), ("action", ActionKind)):
-            value = getattr(self, field)
-            try:
-                object.__setattr__(self, field, kind(value))
-            except ValueError:
-                raise ValueError(f"EnvConfig.{field} must be one of {[k.value for k in kind]} (or {kind.__name__}.X), "
-                                 f"got {value!r}") from None
+        coerce_enums(self, task=Task, action=ActionKind)
         if self.episode_length < 1 or self.sim_substeps < 1:
             raise ValueError("episode_length and sim_substeps must be positive integers")
         lo, hi = self.push.impulse

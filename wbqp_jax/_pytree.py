@@ -35,3 +35,16 @@ def pytree_dataclass(cls: type[T]) -> type[T]:
 
     cls.replace = replace  # type: ignore[attr-defined]
     return cls
+
+
+def coerce_enums(obj: Any, **kinds: type) -> None:
+    """In a frozen dataclass's `__post_init__`: turn each field's value into its enum (`"full"` spells
+    `Formulation.FULL`), so that code comparing by identity never sees a bare string. An unknown value
+    raises a ValueError that lists the valid ones."""
+    for field, kind in kinds.items():
+        value = getattr(obj, field)
+        try:
+            object.__setattr__(obj, field, kind(value))
+        except ValueError:
+            raise ValueError(f"{type(obj).__name__}.{field} must be one of {[k.value for k in kind]} (or "
+                             f"{kind.__name__}.X), got {value!r}") from None

@@ -76,7 +76,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from wbqp_jax._pytree import pytree_dataclass
+from wbqp_jax._pytree import coerce_enums, pytree_dataclass
 from wbqp_jax.formulation import (
     Layout,
     Objective,
@@ -167,13 +167,7 @@ class Stack:
         levels = tuple(tuple(level) if isinstance(level, (tuple, list)) else (level,) for level in self.levels)
         object.__setattr__(self, "levels", levels)
         # "full" / "band" spell the enums too: compared by identity below, so coerce them here
-        for field, kind in (("formulation", Formulation), ("pinning", Pinning)):
-            value = getattr(self, field)
-            try:
-                object.__setattr__(self, field, kind(value))
-            except ValueError:
-                raise ValueError(f"Stack.{field} must be one of {[k.value for k in kind]} (or {kind.__name__}.X), "
-                                 f"got {value!r}") from None
+        coerce_enums(self, formulation=Formulation, pinning=Pinning)
         if not self.task_tol > 0.0:
             raise ValueError(f"Stack.task_tol must be > 0, got {self.task_tol}")
         if not levels or any(len(level) == 0 for level in levels):

@@ -172,7 +172,9 @@ class Robot:
         if name is None:
             placeholder = mm.nkey > 0 and not mujoco.mj_id2name(mm, mujoco.mjtObj.mjOBJ_KEY, 0) and np.array_equal(
                 mm.key_qpos[0], mm.qpos0)
-            return np.array(mm.key_qpos[0], dtype=np.float64) if mm.nkey > 0 and not placeholder else self.standing_qpos()
+            if mm.nkey == 0 or placeholder:
+                return self.standing_qpos()
+            return np.array(mm.key_qpos[0], dtype=np.float64)
         return np.array(mm.key_qpos[_name2id(mm, mujoco.mjtObj.mjOBJ_KEY, name, "keyframe")], dtype=np.float64)
 
     def lattice_world(self, md: mujoco.MjData) -> list[np.ndarray]:
