@@ -82,6 +82,29 @@ def test_non_finite_warm_starts_are_ignored_entrywise():
         np.testing.assert_allclose(warm.x, cold32.x, atol=3e-3)
 
 
+def test_absurd_finite_warm_starts_fall_back_to_the_cold_start():
+    """A finite warm start far from any solution (|x|, |y|, |z| from 1e6 to 1e30) kept the iterates at
+    a magnitude whose round-off exceeds the tolerance: MAX_ITER (float32 1e15: NUMERICAL_ERROR with
+    the warm x returned) on problems solved cold in 5 steps. `kkt.warm_plausible` drops it; under vmap
+    a lane's fallback leaves its neighbour's good warm start in use."""
+    from wbqp_jax.qp import ADMM
+
+    qp64, _ = planted(np.random.default_rng(35), 6, 2, 3)
+    for dtype, atol in ((jnp.float64, 1e-6), (jnp.float32, 3e-3)):
+        qp = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), qp64)
+        for cfg in (InteriorPoint(), ADMM()):
+            f = jax.jit(jax.vmap(lambda p, w, cfg=cfg: solve_qp(p, cfg, warm_start=w), in_axes=(None, 0)))
+            cold = jax.jit(lambda p, cfg=cfg: solve_qp(p, cfg))(qp)
+            scales = jnp.asarray([0.0, 1e6, 1e12, 1e30], dtype)
+            warm = jax.vmap(lambda c: cold.replace(x=cold.x + c, y=cold.y + c, z=cold.z + c,
+                                                   z_box=cold.z_box + c))(scales)
+            out = f(qp, warm)
+            assert np.all(np.asarray(out.status) == Status.SOLVED), (dtype, cfg, out.status)
+            np.testing.assert_allclose(out.x, np.broadcast_to(cold.x, out.x.shape), atol=atol)
+            # lane 0 starts at its own solution: no step needed, the fallback of the others aside
+            assert int(out.iterations[0]) < int(cold.iterations), (dtype, cfg, out.iterations)
+
+
 def test_warm_start_shape_is_validated():
     qp, _ = planted(np.random.default_rng(34), 5, 1, 2)
     sol = solve_qp(qp)

@@ -145,8 +145,10 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
         y0 = jnp.zeros(me + mi + n, dtype)
     else:
         xw, yw, zw, zbw = kkt.warm_point(warm, dtype)
-        x0 = xw / sc.D
-        y0 = jnp.concatenate(kkt.scale_duals(sc, yw, zw, zbw))
+        # an absurd warm point (kkt.warm_plausible) is dropped for the cold start x = y = 0
+        keep = kkt.warm_plausible(d, kkt.residuals(d, xw, yw, zw, zbw))
+        x0 = jnp.where(keep, xw / sc.D, 0.0)
+        y0 = jnp.where(keep, jnp.concatenate(kkt.scale_duals(sc, yw, zw, zbw)), 0.0)
     z0 = jnp.clip(At(x0), lo, hi)
     r0 = kkt.residuals(d, *unscale(x0, y0))
     conv0 = kkt.converged(r0, tol, rtol) & (warm is not None)

@@ -492,13 +492,14 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         return dx, dy, ds, dz
 
     # --- initial point -------------------------------------------------------------------------
-    rho0 = jnp.asarray(cfg.rho_init, dtype)
-    delta0 = jnp.asarray(cfg.delta_init, dtype)
-    if warm is None:
+    rho_c = jnp.asarray(cfg.rho_init, dtype)
+    delta_c = jnp.asarray(cfg.delta_init, dtype)
+
+    def cold_start():
         # argmin ½xᵀ(P + ρI)x + qᵀx + ‖Ax − b‖²/(2δ) + ½‖J x − h‖²: the equality-respecting point
         # nearest to every finite bound (midpoint of a two-sided box), as in PIQP's initialization.
-        F0 = factor(rho0, delta0, mask)
-        x0, y0 = kkt_solve(F0, delta0, -d.q + kkt.JT_apply(d, mask * h), d.b)
+        F0 = factor(rho_c, delta_c, mask)
+        x0, y0 = kkt_solve(F0, delta_c, -d.q + kkt.JT_apply(d, mask * h), d.b)
         # A failed first factor (e.g. a traced indefinite P) leaves NaN here; start from 0 so the lane
         # that ends NUMERICAL_ERROR still returns a finite x, as ADMM does.
         ok0 = jnp.all(jnp.isfinite(x0)) & jnp.all(jnp.isfinite(y0))
@@ -508,11 +509,16 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         # s0∘z0 = mean(s0). The WBC levels mix slacks of ~300 (torque bounds) with ~1 (λ ≥ 0);
         # z0 = 1 made the first steps short (α ≈ 0.5) and set the iteration tail.
         z0 = mask * jnp.sqrt(_mean_compl(s0, mask, mask) / s0)
+        return x0, y0, s0, z0, rho_c, delta_c
+
+    if warm is None:
+        x0, y0, s0, z0, rho0, delta0 = cold_start()
     else:
         # Interior push of a previous solution: slacks and duals at least `margin` from 0.
         xw, yw, zc, zb = kkt.warm_point(warm, dtype)
+        r_warm = kkt.residuals(d0, xw, yw, zc, zb)
         # A warm point that already meets the tolerance is returned as is (0 iterations).
-        raw_ok = kkt.converged(kkt.residuals(d0, xw, yw, zc, zb), tol, rtol)
+        raw_ok = kkt.converged(r_warm, tol, rtol)
         zg0 = kkt.group_duals(d0, zc, zb)
         if elim:
             # w of x_w: the free (non-pivot) coordinates; duals regrouped for the [C; I] rows
@@ -522,16 +528,20 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
             x1, y1 = w, jnp.zeros((0,), dtype)
         else:
             zg1, x1, y1 = zg0, xw, yw
-        x0, y0 = x1 / sc.D, y1 * sc.c / sc.E_eq
+        xw0, yw0 = x1 / sc.D, y1 * sc.c / sc.E_eq
         zg = g_z * zg1
         # 1e-4 in float64: with the balanced cold start, a 1e-3 push left a warm start (1e-4
         # relative change of q, b) no faster than a cold one (tests/test_qp_transforms.py)
         margin = jnp.asarray(1e-4 if np.dtype(dtype) == np.float64 else 1e-2, dtype)
         push = jnp.where(raw_ok, floor, margin)
-        s0 = jnp.where(mask > 0, jnp.maximum(c_of(x0), push), 1.0)
-        z0 = mask * jnp.maximum(zg, jnp.where(raw_ok, 0.0, margin))
-        rho0 = jnp.maximum(jnp.asarray(prm.rho_min, dtype), rho0 * 1e-2)
-        delta0 = jnp.maximum(jnp.asarray(prm.delta_min, dtype), delta0 * 1e-2)
+        warm_init = (xw0, yw0, jnp.where(mask > 0, jnp.maximum(c_of(xw0), push), 1.0),
+                     mask * jnp.maximum(zg, jnp.where(raw_ok, 0.0, margin)),
+                     jnp.maximum(jnp.asarray(prm.rho_min, dtype), rho_c * 1e-2),
+                     jnp.maximum(jnp.asarray(prm.delta_min, dtype), delta_c * 1e-2))
+        # An absurd warm point (kkt.warm_plausible) is dropped for the cold start; under vmap both
+        # branches run, so warm-started lanes pay the cold start's one factorization.
+        x0, y0, s0, z0, rho0, delta0 = jax.lax.cond(
+            raw_ok | kkt.warm_plausible(d0, r_warm), lambda: warm_init, cold_start)
 
     pr0 = prods(x0, y0, z0)
     r0 = contract(x0, y0, z0, pr0)

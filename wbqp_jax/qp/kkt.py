@@ -296,6 +296,22 @@ def warm_point(ws: Solution, dtype):
     return clean(ws.x), clean(ws.y), clean(ws.z), clean(ws.z_box)
 
 
+def warm_plausible(d: Dense, r_warm: Residuals):
+    """Whether a warm point (residuals `r_warm`) is worth starting from: its primal and dual residuals
+    at most 1/√eps times those of x = y = z = 0 (or the tolerance scale 1).
+
+    A finite but absurd warm start (|x| ~ 1e6 in float32, 1e12 in float64) kept the iterates at a
+    magnitude where each step's round-off exceeds the tolerance: the interior point and ADMM ended
+    at MAX_ITER from a problem they solve cold in 5 iterations (float32 1e15: NUMERICAL_ERROR with the
+    warm x returned). A warm start from a nearby problem sits orders of magnitude below the threshold.
+    """
+    zeros = jnp.zeros_like
+    r0 = residuals(d, zeros(d.q), zeros(d.b), zeros(d.l), zeros(d.q))
+    k = float(1.0 / np.sqrt(np.finfo(d.q.dtype).eps))
+    return ((r_warm.primal <= k * jnp.maximum(r0.primal, 1.0))
+            & (r_warm.dual <= k * jnp.maximum(r0.dual, 1.0)))
+
+
 # ----------------------------------------------------------------------------------------------
 # One-sided constraint groups.
 
