@@ -450,3 +450,15 @@ def test_validation_messages():
         InteriorPoint(augment=-1.0)
     with pytest.raises(ValueError, match=r"float16.*astype\(jnp.float32\)"):
         solve_qp(QP(P=jnp.eye(3, dtype=jnp.float16), q=jnp.ones(3, jnp.float16)))
+
+
+def test_float64_numpy_input_without_x64_runs_in_float32_without_a_warning():
+    """NumPy / list input is float64; without jax_enable_x64 it runs in float32 as jnp.asarray would.
+    jnp.result_type of the float64 dtypes warned ("Explicitly requested dtype float64 ...") on every call."""
+    import warnings
+
+    with jax.enable_x64(False), warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sol = solve_qp(QP(P=[[2.0, 0.0], [0.0, 2.0]], q=[2.0, -4.0], lb=np.zeros(2), ub=np.ones(2)))
+    assert sol.x.dtype == jnp.float32 and int(sol.status) == Status.SOLVED
+    np.testing.assert_allclose(sol.x, [0.0, 1.0], atol=1e-4)

@@ -148,7 +148,9 @@ def canonicalize(qp: QP) -> Dense:
             if side in given and given[side].shape[0] != m_in:
                 raise ValueError(f"QP.C has {m_in} rows but QP.{side} has {given[side].shape[0]} entries.")
 
-    floats = [v.dtype for v in given.values() if jnp.issubdtype(v.dtype, jnp.floating)]
+    # NumPy float64 input without jax_enable_x64 runs in float32, as jnp.asarray would (canonicalized
+    # first: jnp.result_type warns on a float64 it cannot have)
+    floats = [jax.dtypes.canonicalize_dtype(v.dtype) for v in given.values() if jnp.issubdtype(v.dtype, jnp.floating)]
     dtype = jnp.result_type(*floats) if floats else jnp.result_type(float)
     if not jnp.issubdtype(dtype, jnp.floating) or jnp.issubdtype(dtype, jnp.complexfloating):
         raise ValueError(f"QP fields must be real floating point, got {dtype}.")
