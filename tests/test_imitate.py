@@ -52,6 +52,7 @@ def test_imitation_config_rejects_bad_values():
             ImitationConfig(**bad)
 
 
+@pytest.mark.timeout(1800)  # DAgger rounds + a PPO resume, each compiling the MJX env: 920 s on the loaded 2-core VM
 def test_dagger_distils_an_expert_and_the_checkpoint_resumes_in_ppo(tmp_path):
     from envs.factory import compiled
     from train.evaluate import load_policy
