@@ -39,8 +39,8 @@ def solve_qp(
       status is neither SOLVED nor MAX_ITER has zero derivatives. Derivatives of any order and mode
       nest (`jax.hessian`, `jax.grad` of `jax.grad`, `jax.jacfwd(jax.jacrev(...))`): the solver's loop
       is never differentiated, higher orders differentiate the implicit tangent rule with the active
-      set and its weights held fixed (exact wherever the active set is locally constant).
-      Traced inputs that are invalid get a status instead of an error: NaN or inf coefficients and a P that is not positive semidefinite
+      set and its weights held fixed (exact wherever the active set is locally constant). Traced inputs that are invalid get a
+      status instead of an error: NaN or inf coefficients and a P that is not positive semidefinite
       (`check_convexity`) give `NUMERICAL_ERROR` with x = 0, crossed bounds `PRIMAL_INFEASIBLE`.
 
     Raises:
