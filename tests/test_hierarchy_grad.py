@@ -122,22 +122,3 @@ def test_forward_mode_equals_reverse_mode(setup):
     rev = jax.jit(jax.jacrev(tau))(bs["com"])
     assert float(jnp.max(jnp.abs(rev))) > 1e-3
     np.testing.assert_allclose(fwd, rev, rtol=1e-8, atol=1e-10)
-
-
-def test_reverse_over_reverse_hessian_vector_product(setup):
-    """`jax.grad` of a gradient through the cascade (second order in reverse mode over every level's
-    QP, through the pinned b*): the Hessian–vector product matches differences of the gradient."""
-    t, bs, f, g, sol = setup
-    v = {k: jnp.zeros_like(x) for k, x in bs.items()}
-    v["com"] = jnp.asarray([1.0, -0.5, 0.3])
-
-    def g_dot_v(b):
-        gr = jax.grad(lambda x: f(x, t))(b)
-        return sum(jnp.vdot(gr[k], v[k]) for k in b)
-
-    hv = jax.jit(jax.grad(g_dot_v))(bs)
-    eps = 1e-5
-    gp, gm = g({k: bs[k] + eps * v[k] for k in bs}, t), g({k: bs[k] - eps * v[k] for k in bs}, t)
-    assert float(jnp.max(jnp.abs(hv["com"]))) > 1e-4  # a curvature to check, not zeros
-    for k in bs:
-        np.testing.assert_allclose(hv[k], (gp[k] - gm[k]) / (2 * eps), atol=1e-8)

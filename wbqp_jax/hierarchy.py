@@ -458,8 +458,7 @@ def solve_hierarchy(
     Returns:
       `HierarchySolution`. Differentiable in forward and reverse mode (`jax.jvp`/`jacfwd`, `jax.grad`/
       `jacrev`) with respect to every array of `terms`, `tasks` and `weights`, including the paths
-      through the pinned `b*` of higher levels; derivatives nest to any order (`jax.hessian`, `jax.grad`
-      of `jax.grad`), as `solve_qp`'s do.
+      through the pinned `b*` of higher levels.
     """
     p = _prepare(stack, terms, tasks, weights, layout)
     stack = p.stack
