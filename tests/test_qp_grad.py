@@ -203,42 +203,11 @@ def test_hessian_matches_differences_of_the_gradient():
     np.testing.assert_allclose(H, H.T, atol=1e-9)
 
 
-def test_reverse_over_reverse_and_third_order():
-    """`jax.grad` of `jax.grad` raised JAX's while_loop error while second order ran through the solver's
-    loop; the loop is now cut from the graph (`solve._attach`), so every nesting gives the same Hessian,
-    and third order is the difference of Hessians."""
-    rng = np.random.default_rng(5)
-    L = rng.standard_normal((4, 4))
-    P, C = L @ L.T + np.eye(4), rng.standard_normal((2, 4))
-    l, u = np.array([0.5, -np.inf]), np.array([np.inf, 0.2])
-    q = rng.standard_normal(4)
-
-    def f(q):
-        return jnp.sum(jnp.sin(solve_qp(QP(P=P, q=q, C=C, l=l, u=u), SOLVER).x))
-
-    sol = solve_qp(QP(P=P, q=q, C=C, l=l, u=u), SOLVER)
-    assert np.sum(np.abs(np.asarray(sol.z)) > 1e-3) == 1, "one row active, one inactive"
-    H_rr = jax.jit(jax.jacrev(jax.grad(f)))(q)
-    H_fr = jax.jit(jax.hessian(f))(q)
-    np.testing.assert_allclose(H_rr, H_fr, rtol=1e-10, atol=1e-12)
-    # a scalar of the gradient, reverse over reverse, against differences of the gradient
-    g = jax.jit(jax.grad(f))
-    k = jax.jit(jax.grad(lambda q: jnp.sum(jax.grad(f)(q) ** 2)))(q)
-    eps = 1e-5
-    k_fd = np.array([(np.sum(g(q + eps * e) ** 2) - np.sum(g(q - eps * e) ** 2)) / (2 * eps) for e in np.eye(4)])
-    np.testing.assert_allclose(k, k_fd, atol=1e-7)
-    T = jax.jit(jax.jacfwd(jax.jacrev(jax.grad(f))))(q)
-    hess = jax.jit(jax.hessian(f))
-    T_fd = np.stack([(hess(q + eps * e) - hess(q - eps * e)) / (2 * eps) for e in np.eye(4)], axis=-1)
-    np.testing.assert_allclose(T, T_fd, atol=1e-6)
-
-
 @pytest.mark.parametrize("solver", ["ipm", "admm"])
 def test_hessian_with_respect_to_P_next_to_infinite_bounds(solver):
-    """Second order ran forward mode through the solver's loop, where the Ruiz scaling depends on P: an
+    """Second order runs forward mode through the solver's loop, where the Ruiz scaling depends on P: an
     infinite bound scaled by it had the tangent ∞ · dD = NaN, and ADMM's clip to [l̃, ũ] passed it on
-    (jax.hessian with respect to P all NaN, silently). The loop is no longer differentiated at all
-    (`solve._attach`); the check stays."""
+    (jax.hessian with respect to P all NaN, silently)."""
     from wbqp_jax.qp import ADMM
 
     qp, _ = planted(np.random.default_rng(0), 5, 1, 3, n_active_in=1, n_active_box=1)

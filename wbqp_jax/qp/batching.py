@@ -13,8 +13,8 @@ closely, ended a few lanes at other iteration counts (benchmarks/RESULTS.md, "Co
 stay static: the sub-batch size is `ceil(keep · batch)`; with fewer than `min_lanes` lanes in it, or
 no fewer than the batch, the plain loop runs.
 
-Without `vmap` it is `lax.while_loop`. Forward-mode derivatives (`jax.jvp` through the loop) are those
-of the plain loop; the solvers' loops are not differentiated (`solve_qp` re-attaches their output).
+Without `vmap` it is `lax.while_loop`. Forward-mode derivatives (`jax.jvp` through the loop, used by
+nested differentiation of the solvers) are those of the plain loop.
 """
 
 from __future__ import annotations

@@ -36,10 +36,10 @@ def solve_qp(
       `jax.grad`, `jax.vjp`, `jax.jacrev`) with respect to every array field of `qp`, by implicit
       differentiation of the KKT conditions at the solution (derivatives of `x`, `y`, `z`, `z_box`;
       status, iterations and residuals have zero derivative; `warm_start` receives none). A lane whose
-      status is neither SOLVED nor MAX_ITER has zero derivatives. Derivatives of any order and mode
-      nest (`jax.hessian`, `jax.grad` of `jax.grad`, `jax.jacfwd(jax.jacrev(...))`): the solver's loop
-      is never differentiated, higher orders differentiate the implicit tangent rule with the active
-      set and its weights held fixed (exact wherever the active set is locally constant). Traced inputs that are invalid get a
+      status is neither SOLVED nor MAX_ITER has zero derivatives. Second order is forward over
+      reverse (`jax.hessian`, `jax.jacfwd(jax.grad(f))`): the tangent rule is differentiated in forward
+      mode through the solver's loop; reverse over reverse (`jax.grad` of `jax.grad`) raises JAX's
+      "Reverse-mode differentiation does not work for lax.while_loop" error. Traced inputs that are invalid get a
       status instead of an error: NaN or inf coefficients and a P that is not positive semidefinite
       (`check_convexity`) give `NUMERICAL_ERROR` with x = 0, crossed bounds `PRIMAL_INFEASIBLE`.
 
@@ -78,28 +78,15 @@ def _run(solver, d: Dense, warm):
     return admm.solve(solver, d, warm)
 
 
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))
 def _solve(solver, diff, d: Dense, warm):
-    # The solver's loop is never differentiated: its output is cut from the graph and re-attached to
-    # the problem data by `_attach`, whose derivative is the implicit one. Higher orders then go through
-    # the tangent rule only (which calls `_attach` again), never through the while loop: reverse over
-    # reverse works, and a Hessian costs no second pass of the iterations.
-    sol, s, zg = jax.lax.stop_gradient(_run(solver, d, warm))
-    return _attach(diff, d, sol, s, zg)
+    return _run(solver, d, warm)[0]
 
 
-@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
-def _attach(diff, d: Dense, sol: Solution, s, zg):
-    """The solution `sol` of `d` (slacks `s`, group duals `zg`), as a function of `d`."""
-    return sol
-
-
-@_attach.defjvp
-def _attach_jvp(diff, primals, tangents):
+@_solve.defjvp
+def _solve_jvp(solver, diff, primals, tangents):
     # The tangent map is linear in the problem's tangent, so JAX transposes it for reverse mode: one
-    # rule gives jvp, jacfwd, grad, vjp and jacrev. `sol`, `s`, `zg` carry no tangent of their own
-    # (they are stop-gradiented above): at second order the active set and its weights D = z/s are
-    # held fixed, which is the solution map's second derivative wherever the active set is locally
-    # constant (strict complementarity).
-    d, sol, s, zg = primals
-    out = _attach(diff, d, sol, s, zg)
-    return out, diff_mod.jvp(diff, d, out, s, zg, tangents[0])
+    # rule gives jvp, jacfwd, grad, vjp and jacrev. `warm` is stop-gradiented by `solve_qp`.
+    d, warm = primals
+    sol, s, zg = _run(solver, d, warm)
+    return sol, diff_mod.jvp(diff, d, sol, s, zg, tangents[0])
