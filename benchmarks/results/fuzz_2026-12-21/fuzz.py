@@ -1,6 +1,9 @@
 """Random QP fuzz vs Clarabel: statuses and objectives, float64, default InteriorPoint and ADMM."""
 import sys, numpy as np, jax, jax.numpy as jnp, scipy.sparse as sp, clarabel
 jax.config.update("jax_enable_x64", True)
+# `fuzz.py SEED N [float32]`: float64 by default (objective to 1e-5 relative), float32 to 1e-3
+DT = np.float32 if len(sys.argv) > 3 and sys.argv[3] == "float32" else np.float64
+OBJ_RTOL = 1e-3 if DT == np.float32 else 1e-5
 from wbqp_jax import QP, solve_qp, Status
 from wbqp_jax.qp import ADMM, InteriorPoint
 
@@ -51,8 +54,10 @@ for t in range(N):
     data = gen(rng, kind)
     cs, cx, cobj = clar(*data)
     P, q, A, b, C, l, u, lb, ub = data
-    qp = QP(P=P, q=q, A=A if A.shape[0] else None, b=b if A.shape[0] else None,
-            C=C if C.shape[0] else None, l=l if C.shape[0] else None, u=u if C.shape[0] else None, lb=lb, ub=ub)
+    def cast(v, keep=True):
+        return v.astype(DT) if keep else None
+    qp = QP(P=cast(P), q=cast(q), A=cast(A, A.shape[0]), b=cast(b, A.shape[0]),
+            C=cast(C, C.shape[0]), l=cast(l, C.shape[0]), u=cast(u, C.shape[0]), lb=cast(lb), ub=cast(ub))
     for name, f in solvers.items():
         try:
             s = f(qp)
@@ -62,7 +67,7 @@ for t in range(N):
         x = np.asarray(s.x); obj = 0.5 * x @ P @ x + q @ x
         ok = True
         if cs == "Solved":
-            ok = st == "SOLVED" and abs(obj - cobj) <= 1e-5 * (1 + abs(cobj))
+            ok = st == "SOLVED" and abs(obj - cobj) <= OBJ_RTOL * (1 + abs(cobj))
             if name == "admm" and st == "MAX_ITER": ok = True  # ADMM may not reach
         elif cs == "PrimalInfeasible": ok = st == "PRIMAL_INFEASIBLE" or (name == "admm" and st == "MAX_ITER")
         elif cs == "DualInfeasible": ok = st == "DUAL_INFEASIBLE" or (name == "admm" and st == "MAX_ITER")
