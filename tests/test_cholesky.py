@@ -38,6 +38,23 @@ def test_fused_solves_match_numpy(n, dtype):
     assert np.max(np.abs(np.asarray(x, np.float64) - ref[..., 0])) <= tol * scale
 
 
+@pytest.mark.parametrize("method", cholesky.METHODS)
+def test_forward_and_backward_halves_are_the_triangular_solves(method):
+    # The Schur step uses L⁻¹ and L⁻ᵀ separately (Y = L⁻¹Aᵀ, dx = L⁻ᵀ(L⁻¹f − Y dy)).
+    rng = np.random.default_rng(3)
+    M = _spd(rng, 1, 9, 1e2)[0]
+    L = np.linalg.cholesky(M)
+    R = rng.standard_normal((9, 3))
+    F = cholesky.factor(jnp.asarray(M), method)
+    for r in (R, R[:, 0]):
+        fwd = np.asarray(cholesky.forward(F, jnp.asarray(r)))
+        bwd = np.asarray(cholesky.backward(F, jnp.asarray(r)))
+        np.testing.assert_allclose(fwd, np.linalg.solve(L, r), rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(bwd, np.linalg.solve(L.T, r), rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(np.asarray(cholesky.backward(F, jnp.asarray(fwd))),
+                                   np.linalg.solve(M, r), rtol=1e-9, atol=1e-11)
+
+
 def test_fused_factor_is_the_inverse_cholesky_factor():
     M = _spd(np.random.default_rng(0), 1, 12, 1e2)[0]
     F = cholesky.factor(jnp.asarray(M), "fused")

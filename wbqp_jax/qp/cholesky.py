@@ -76,6 +76,20 @@ def solve(F: Factor, r: jax.Array) -> jax.Array:
     return product_solve(F, r)
 
 
+def forward(F: Factor, r: jax.Array) -> jax.Array:
+    """L⁻¹ r (vector or matrix r): half of a solve, M⁻¹ r = L⁻ᵀ(L⁻¹ r)."""
+    if F.method == "xla":
+        return jax.scipy.linalg.solve_triangular(F.T, r, lower=True)
+    return jnp.matmul(F.inverse, r, precision=HIGHEST)
+
+
+def backward(F: Factor, r: jax.Array) -> jax.Array:
+    """L⁻ᵀ r (vector or matrix r), the other half."""
+    if F.method == "xla":
+        return jax.scipy.linalg.solve_triangular(F.T, r, lower=True, trans="T")
+    return jnp.matmul(F.inverse.T, r, precision=HIGHEST)
+
+
 def product_solve(F: Factor, r: jax.Array) -> jax.Array:
     """M⁻¹ r = Wᵀ(W r) of a fused factor by two XLA matrix products."""
     W = F.inverse

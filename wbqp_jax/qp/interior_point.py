@@ -422,10 +422,10 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
     def factor(rho, delta, w):
         """Factor of the step matrix [K_p, Aᵀ; A, −δI] with K_p = P + ρI + Jᵀ diag(w) J.
 
-        Normal form: Cholesky of K_p + AᵀA/δ (one n-square factor). Schur form: Cholesky of K_p,
-        X = K_p⁻¹Aᵀ and Cholesky of S = A X + δI. The normal form mixes AᵀA/δ into K_p, so in
-        float32 (δ ≥ 1e-3) its factor loses every direction of null(A) where P is small; the Schur
-        form never adds the two and resolves both blocks at their own scale.
+        Normal form: Cholesky of K_p + AᵀA/δ (one n-square factor). Schur form: Cholesky L Lᵀ of
+        K_p, Y = L⁻¹Aᵀ and Cholesky of S = YᵀY + δI (= A K_p⁻¹Aᵀ + δI). The normal form mixes AᵀA/δ
+        into K_p, so in float32 (δ ≥ 1e-3) its factor loses every direction of null(A) where P is
+        small; the Schur form never adds the two and resolves both blocks at their own scale.
         """
         Kp = d.P + rho * eye + kkt.JT_D_J(d, w)
         if not prm.schur:
@@ -440,24 +440,30 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         L = kkt.chol_factor(Kp, prm.cholesky)
         if not prm.schur or me_it == 0:
             return L, None, None
-        X = kkt.chol_solve(L, d.A.T)
-        S = (1.0 - gamma * delta) * mm(d.A, X) if aug else mm(d.A, X)
+        # One triangular solve with m_eq right-hand sides, not the two of X = K_p⁻¹Aᵀ: on a GPU
+        # the batched multi-column trsm was the largest kernel of the cascade (RESULTS, "GPU
+        # profile"), and YᵀY is symmetric positive semidefinite by construction.
+        Y = kkt.chol_forward(L, d.A.T)
+        S = mm(Y.T, Y)
+        S = (1.0 - gamma * delta) * S if aug else S
         S = 0.5 * (S + S.T) + delta * jnp.eye(me_it, dtype=dtype)
         if prm.boost:
             S = S + jnp.diag(prm.boost * jnp.diag(S))
-        return L, X, kkt.chol_factor(S, prm.cholesky)
+        return L, Y, kkt.chol_factor(S, prm.cholesky)
 
     def kkt_solve(F, delta, f1, f2):
         """(dx, dy) of K_p dx + Aᵀdy = f1, A dx − δ dy = f2 with the factor F."""
-        L, X, LS = F
+        L, Y, LS = F
         if LS is None:
             dx = kkt.chol_solve(L, f1 + mm(d.A.T, f2) / delta)
             return dx, (mm(d.A, dx) - f2) / delta
-        # with γ: (K_p + γAᵀA) dx + (1 − γδ) Aᵀdy = f1 + γAᵀf2 is the first block plus γAᵀ × the second
-        u = kkt.chol_solve(L, f1 + gamma * mm(d.A.T, f2) if aug else f1)
-        dy = kkt.chol_solve(LS, mm(d.A, u) - f2)
-        Xdy = mm(X, dy)
-        return u - ((1.0 - gamma * delta) * Xdy if aug else Xdy), dy
+        # With u = K_p⁻¹f1 = L⁻ᵀt, t = L⁻¹f1: A u = Yᵀt, and dx = u − K_p⁻¹Aᵀdy = L⁻ᵀ(t − Y dy), so
+        # a step costs the same two vector triangular solves with L as K_p⁻¹f1 alone.
+        # With γ: (K_p + γAᵀA) dx + (1 − γδ) Aᵀdy = f1 + γAᵀf2 is the first block plus γAᵀ × the second.
+        t = kkt.chol_forward(L, f1 + gamma * mm(d.A.T, f2) if aug else f1)
+        dy = kkt.chol_solve(LS, mm(Y.T, t) - f2)
+        Ydy = mm(Y, dy)
+        return kkt.chol_backward(L, t - ((1.0 - gamma * delta) * Ydy if aug else Ydy)), dy
 
     def direction(F, st, r_d, r_eq, r_c, w, r_sz):
         z_safe = jnp.where(mask > 0, st.z, 1.0)

@@ -483,6 +483,14 @@ def chol_solve(F: cholesky.Factor, r):
     return cholesky.solve(F, r)
 
 
+def chol_forward(F: cholesky.Factor, r):
+    return cholesky.forward(F, r)
+
+
+def chol_backward(F: cholesky.Factor, r):
+    return cholesky.backward(F, r)
+
+
 # ----------------------------------------------------------------------------------------------
 # Ruiz equilibration (shared by both solvers).
 
