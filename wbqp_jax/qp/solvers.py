@@ -95,9 +95,12 @@ class InteriorPoint:
       eliminate_equalities: solve in the null space of `A` (x = x_p + Z w, computed once per problem
         by an LU with partial pivoting of Aᵀ), so each step factors an (n − m_eq)-square matrix
         instead of an n-square one and AᵀA/δ disappears from it; the bounds become general rows
-        of Z. Faster when there are many equality rows; requires `A` to have full row rank (a
-        rank-deficient `A` returns `NUMERICAL_ERROR` with this option: use the default then; an `A`
-        with more rows than columns is solved without elimination). The rows of `A` are scaled to
+        of Z. Fewer unknowns per step, but not faster on the WBC levels: on an H200 at batch 4096 in
+        float32 it took 117 / 56 µs per QP against the default's 14 / 9 (full / reduced), and in
+        float32 it ends about 2 % of the full levels NUMERICAL_ERROR or MAX_ITER that the default
+        and float64 solve (benchmarks/RESULTS.md, "GPU, fifteenth session"). Requires `A` to have
+        full row rank (a rank-deficient `A` returns `NUMERICAL_ERROR` with this option: use the
+        default then; an `A` with more rows than columns is solved without elimination). The rows of `A` are scaled to
         unit norm first, so rows in different units are neither taken for dependent nor lose their
         duals' precision.
       kkt: `"normal"` or `"schur"` (see above); None → "normal" in float64, "schur" in float32.
