@@ -92,8 +92,7 @@ def backward(F: Factor, r: jax.Array) -> jax.Array:
 
 def product_solve(F: Factor, r: jax.Array) -> jax.Array:
     """M⁻¹ r = Wᵀ(W r) of a fused factor by two XLA matrix products."""
-    W = F.inverse
-    return jnp.matmul(W.T, jnp.matmul(W, r, precision=HIGHEST), precision=HIGHEST)
+    return backward(F, forward(F, r))
 
 
 # ----------------------------------------------------------------------------------------------

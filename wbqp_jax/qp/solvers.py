@@ -100,9 +100,9 @@ class InteriorPoint:
         float32 it ends about 2 % of the full levels NUMERICAL_ERROR or MAX_ITER that the default
         and float64 solve (benchmarks/RESULTS.md, "GPU, fifteenth session"). Requires `A` to have
         full row rank (a rank-deficient `A` returns `NUMERICAL_ERROR` with this option: use the
-        default then; an `A` with more rows than columns is solved without elimination). The rows of `A` are scaled to
-        unit norm first, so rows in different units are neither taken for dependent nor lose their
-        duals' precision.
+        default then; an `A` with more rows than columns is solved without elimination). The rows
+        of `A` are scaled to unit norm first, so rows in different units are neither taken for
+        dependent nor lose their duals' precision.
       kkt: `"normal"` or `"schur"` (see above); None → "normal" in float64, "schur" in float32.
         Both solve the same regularized Newton system, so the iterates agree up to rounding.
       augment: weight γ of the augmented-Lagrangian term of the Schur form, in units of A's largest

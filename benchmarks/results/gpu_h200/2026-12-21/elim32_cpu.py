@@ -20,7 +20,6 @@ for i in bad:
 good = [i for i in range(8) if st[i] == 0]
 for i in good[:3]:
     Ai = A[i] / np.linalg.norm(A[i], axis=1, keepdims=True); sv = np.linalg.svd(Ai, compute_uv=False); print("good", i, sv[-1] / sv[0])
-qp64 = jax.tree.map(lambda a: a, qp)
 jax.config.update("jax_enable_x64", True)
 s64 = jax.jit(jax.vmap(lambda q: solve_qp(q, solver=InteriorPoint(eliminate_equalities=True))))(jax.tree.map(lambda a: jnp.asarray(a[bad]) if hasattr(a, "shape") and a.ndim and a.shape[0] == B else a, qp))
 print("f64 statuses on bad lanes", np.asarray(s64.status), np.asarray(s64.iterations))
