@@ -1,11 +1,12 @@
-"""Batched factor-and-solve of the interior point's step matrices: `cholesky="xla"` against `"fused"`.
+"""Batched factor-and-solve of the interior point's step matrices: `cholesky="xla"`, `"fused"`, `"triton"`.
 
 Three timings per method under `jit(vmap)`, each the median of `--repeats` calls: factor a batch of SPD
 matrices (the sizes of the WBC levels' K_p and Schur matrices), one vector solve (from `--chain` dependent
 solves in one call, as refinement makes them), and one solve with an n × m right-hand side (X = K_p⁻¹Aᵀ
 in the Schur step). Methods: xla (cuSOLVER/cuBLAS), xla+inv and fused+mm (solves by products after
-either factor), and fused (the solve kernel for vectors) swept over Triton's `num_warps`. The error is
-the worst relative one of the matrix solve against a float64 NumPy solve.
+either factor), fused (the solve kernel for vectors) swept over Triton's `num_warps`, and triton
+(cuSOLVER's factor, the row-sweep kernels for vectors) swept over rows-per-load × `num_warps`. The
+errors are the worst relative ones of the matrix and of one vector solve against float64 NumPy.
 
     python benchmarks/cholesky.py --batch 4096 --sizes 68 110 --dtype float32 --out benchmarks/out/cholesky
 """
@@ -27,6 +28,8 @@ def parse():
     ap.add_argument("--rhs", type=int, default=6, help="columns of the matrix right-hand side (m_eq of the WBC levels: 6)")
     ap.add_argument("--dtype", choices=["float32", "float64"], default="float32")
     ap.add_argument("--warps", type=int, nargs="*", default=[4, 8, 16], help="num_warps of the fused kernel")
+    ap.add_argument("--sweep", type=str, nargs="*", default=["8x1", "4x1", "16x1", "8x2"],
+                    help="BLOCKxWARPS of the triton row-sweep kernel (rows loaded at once, num_warps)")
     ap.add_argument("--chain", type=int, default=8, help="dependent vector solves per timed call")
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--out", default="benchmarks/out/cholesky", help="output prefix: PREFIX.json")
@@ -52,16 +55,28 @@ def make_factor(cholesky, M, method, warps):
         return cholesky.Factor(W, "fused", M.shape[-1])
     if method == "fused+mm":
         return cholesky.factor(M, "fused")
-    return cholesky.Factor(cholesky._inverse_factor(M, warps), "fused", M.shape[-1])
+    if method == "triton":
+        return cholesky.factor(M, "triton")
+    return cholesky.Factor(cholesky._inverse_factor(M, warps), "fused", M.shape[-1])  # fused, num_warps
 
 
-def solver_of(cholesky, method):
+def solver_of(cholesky, method, warps=None):
+    if method == "triton" and warps is not None:
+        block, num_warps = warps
+
+        def sweep_solve(F, r):
+            if r.ndim > 1:
+                return cholesky.solve(F, r)
+            kw = dict(block=block, num_warps=num_warps, interpret=cholesky._interpret())
+            return cholesky.sweep_kernel("backward", F.T, cholesky.sweep_kernel("forward", F.T, r, **kw), **kw)
+
+        return sweep_solve
     return cholesky.product_solve if method in ("xla+inv", "fused+mm") else cholesky.solve
 
 
-def chained_solves(cholesky, F, r, method, chain):
+def chained_solves(cholesky, F, r, method, chain, warps=None):
     """`chain` dependent vector solves (as refinement makes them), so one call times many."""
-    solve = solver_of(cholesky, method)
+    solve = solver_of(cholesky, method, warps)
     x = solve(F, r)
     for _ in range(chain - 1):
         x = solve(F, r + 1e-3 * x)
@@ -88,31 +103,37 @@ def main():
         r = rng.standard_normal((args.batch, n)).astype(args.dtype)
         R = rng.standard_normal((args.batch, n, args.rhs)).astype(args.dtype)
         ref = np.linalg.solve(M.astype(np.float64), R.astype(np.float64))
+        ref_v = np.linalg.solve(M.astype(np.float64), r.astype(np.float64)[..., None])[..., 0]
         Mj, rj, Rj = (jax.device_put(jnp.asarray(a), dev) for a in (M, r, R))
         # xla+inv: cuSOLVER's factor, one triangular inversion, then solves by products (isolates
         # what the batched triangular solves cost)
         # fused+mm: the fused factor with the vector solved by products instead of the solve kernel
         variants = ([("xla", None), ("xla+inv", None), ("fused+mm", None)]
-                    + [("fused", w) for w in args.warps])
+                    + [("fused", w) for w in args.warps]
+                    + [("triton", tuple(int(v) for v in bw.split("x"))) for bw in args.sweep])
         for method, warps in variants:
             fac = jax.jit(jax.vmap(lambda M, method=method, warps=warps: make_factor(cholesky, M, method, warps)))
-            vsolve = jax.jit(jax.vmap(lambda F, r, method=method: chained_solves(cholesky, F, r, method, args.chain)))
-            msolve = jax.jit(jax.vmap(lambda F, R, method=method: solver_of(cholesky, method)(F, R)))
+            vsolve = jax.jit(jax.vmap(lambda F, r, method=method, warps=warps:
+                                      chained_solves(cholesky, F, r, method, args.chain, warps)))
+            msolve = jax.jit(jax.vmap(lambda F, R, method=method, warps=warps: solver_of(cholesky, method, warps)(F, R)))
             try:
                 c_f, t_f, F = timed(fac, (Mj,), args.repeats)
                 c_v, t_v, _ = timed(vsolve, (F, rj), args.repeats)
                 c_m, t_m, X = timed(msolve, (F, Rj), args.repeats)
                 X = np.asarray(X, np.float64)
                 err = float(np.max(np.abs(X - ref)) / np.max(np.abs(ref)))
+                x1 = np.asarray(jax.jit(jax.vmap(lambda F, r, method=method, warps=warps:
+                                                 solver_of(cholesky, method, warps)(F, r)))(F, rj), np.float64)
+                err_v = float(np.max(np.abs(x1 - ref_v)) / np.max(np.abs(ref_v)))
             except Exception as e:  # a kernel that does not compile for this size is a result too
                 print(f"n {n} {method} warps {warps}: failed: {type(e).__name__}: {str(e)[:300]}", flush=True)
                 continue
             row = dict(n=n, method=method, warps=warps, factor_ms=t_f, vector_solve_ms=t_v / args.chain,
-                       matrix_solve_ms=t_m, rel_err=err, compile_s=c_f + c_v + c_m)
+                       matrix_solve_ms=t_m, rel_err=err, vector_rel_err=err_v, compile_s=c_f + c_v + c_m)
             rows.append(row)
             print(f"n {n:4d} {method:8s} warps {str(warps):4s}  factor {t_f:7.3f} ms  "
                   f"vector solve {t_v / args.chain:7.3f} ms  {args.rhs}-column solve {t_m:7.3f} ms  "
-                  f"err {err:.1e}  (compile {c_f + c_v + c_m:.1f} s)", flush=True)
+                  f"err {err:.1e} / {err_v:.1e}  (compile {c_f + c_v + c_m:.1f} s)", flush=True)
     with open(args.out + ".json", "w") as fh:
         json.dump(dict(device=dev.device_kind, jax=jax.__version__, dtype=args.dtype, batch=args.batch,
                        rhs=args.rhs, rows=rows), fh, indent=1)

@@ -47,8 +47,8 @@ def parse():
     ap.add_argument("--max-iter", type=int, default=50,
                     help="solver iteration cap per level (the controller's float32 default is 20, "
                          "`control.controller.default_solver`)")
-    ap.add_argument("--cholesky", choices=["xla", "fused"], default="xla",
-                    help="factorization of the level solver (`InteriorPoint(cholesky=...)`; fused: GPU batches)")
+    ap.add_argument("--cholesky", choices=["xla", "fused", "triton"], default="xla",
+                    help="factorization of the level solver (`InteriorPoint(cholesky=...)`; fused, triton: GPU batches)")
     ap.add_argument("--compaction", type=float, default=None,
                     help="`InteriorPoint(compaction=...)`: fraction of lanes below which the unfinished ones "
                          "finish in a smaller batch (0: off; default: the solver's, 0.125)")

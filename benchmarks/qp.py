@@ -45,7 +45,7 @@ def parse():
     ap.add_argument("--solvers", nargs="+", default=["ipm", "ipm_elim", "admm"],
                     help="ours: ipm (InteriorPoint), ipm_normal / ipm_schur (InteriorPoint(kkt=...)), "
                          "ipm_elim (InteriorPoint(eliminate_equalities=True)), "
-                         "ipm_fused (InteriorPoint(cholesky='fused'), for GPU batches), admm; ipm_plain / "
+                         "ipm_fused / ipm_triton (InteriorPoint(cholesky='fused' / 'triton'), for GPU batches), admm; ipm_plain / "
                          "admm_plain: compaction=0 (every lane runs until the slowest stops)")
     ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp", "osqp", "clarabel", "qpax"])
     ap.add_argument("--tol", type=float, default=1e-6)
@@ -98,6 +98,8 @@ def main():
             return InteriorPoint(tol=tol, rtol=rtol, kkt="schur")
         if name == "ipm_fused":
             return InteriorPoint(tol=tol, rtol=rtol, cholesky="fused")
+        if name == "ipm_triton":
+            return InteriorPoint(tol=tol, rtol=rtol, cholesky="triton")
         if name == "ipm_elim":
             return InteriorPoint(tol=tol, rtol=rtol, eliminate_equalities=True)
         if name == "admm":

@@ -1,6 +1,6 @@
 """Cholesky factors of the small dense step matrices, and solves with them.
 
-Two methods, the same contract (`factor(M, method)` then `solve(F, r)`, F a `Factor`):
+Three methods, the same contract (`factor(M, method)` then `solve(F, r)`, F a `Factor`):
 
 - ``"xla"``: `jnp.linalg.cholesky` and triangular solves. On the CPU that is LAPACK, the fastest
   there is at batch 1. Under `vmap` on a GPU it lowers to cuSOLVER's batched potrf and cuBLAS'
@@ -11,6 +11,12 @@ Two methods, the same contract (`factor(M, method)` then `solve(F, r)`, F a `Fac
   two batched matrix products for a matrix. Under `vmap` each kernel's grid gets one program per lane.
   Triton blocks are powers of two, so M is padded with an identity block to the next one (68 → 128).
   Off the GPU the kernel runs in Pallas' interpreter (slow; it exists so the CPU tests can check it).
+- ``"triton"``: the factor of ``"xla"``; on a CUDA GPU each triangular solve with a vector is one
+  Pallas (Triton) kernel per lane that sweeps the rows of L, reading each row once as it needs it
+  (cuBLAS' batched trsm ran the cascade's vector solves at about a third of the card's bandwidth,
+  benchmarks/RESULTS.md "GPU profile"). Matrix right-hand sides, and every solve off a CUDA GPU, are
+  those of ``"xla"`` (chosen when the program is lowered, `lax.platform_dependent`), so on a CPU the
+  two methods are the same program.
 
 Forming L⁻¹ costs no accuracy that matters here: the forward error of Wᵀ W r and of two triangular
 solves are both O(κ(M) ε), and the float32 interior point refines every Newton solve against the
@@ -28,14 +34,14 @@ from jax import lax
 
 from wbqp_jax._pytree import pytree_dataclass, static_field
 
-METHODS = ("xla", "fused")
+METHODS = ("xla", "fused", "triton")
 HIGHEST = lax.Precision.HIGHEST
 
 
 @pytree_dataclass
 class Factor:
-    """A factor of an n-square SPD matrix M: its lower Cholesky factor L ("xla"), or W = L⁻¹ padded
-    to the kernel's power-of-two size with an identity block ("fused")."""
+    """A factor of an n-square SPD matrix M: its lower Cholesky factor L ("xla", "triton"), or W = L⁻¹
+    padded to the kernel's power-of-two size with an identity block ("fused")."""
 
     T: jax.Array
     method: str = static_field()
@@ -57,8 +63,8 @@ def factor(M: jax.Array, method: str = "xla") -> Factor:
     """Factor the symmetric positive definite M (only its lower triangle is read)."""
     check_method(method)
     n = M.shape[-1]
-    if method == "xla" or n == 0:
-        return Factor(jnp.linalg.cholesky(M, symmetrize_input=False), "xla", n)
+    if method != "fused" or n == 0:
+        return Factor(jnp.linalg.cholesky(M, symmetrize_input=False), "xla" if n == 0 else method, n)
     return Factor(_inverse_factor(M), "fused", n)
 
 
@@ -67,8 +73,10 @@ def solve(F: Factor, r: jax.Array) -> jax.Array:
 
     Fused factors solve a vector in a second kernel (Wᵀ(W r) with W read once, on chip) and a matrix
     by two batched products (its columns share W)."""
-    if F.method == "xla":
+    if F.method == "xla" or (F.method == "triton" and r.ndim > 1):
         return jax.scipy.linalg.cho_solve((F.T, True), r)
+    if F.method == "triton":
+        return backward(F, forward(F, r))
     if r.ndim == 1:
         N = F.T.shape[-1]
         rp = jnp.zeros(N, r.dtype).at[: F.n].set(r) if N != F.n else r
@@ -78,14 +86,18 @@ def solve(F: Factor, r: jax.Array) -> jax.Array:
 
 def forward(F: Factor, r: jax.Array) -> jax.Array:
     """L⁻¹ r (vector or matrix r): half of a solve, M⁻¹ r = L⁻ᵀ(L⁻¹ r)."""
-    if F.method == "xla":
+    if F.method == "triton" and r.ndim == 1:
+        return _sweep("forward", F.T, r)
+    if F.method != "fused":
         return jax.scipy.linalg.solve_triangular(F.T, r, lower=True)
     return jnp.matmul(F.inverse, r, precision=HIGHEST)
 
 
 def backward(F: Factor, r: jax.Array) -> jax.Array:
     """L⁻ᵀ r (vector or matrix r), the other half."""
-    if F.method == "xla":
+    if F.method == "triton" and r.ndim == 1:
+        return _sweep("backward", F.T, r)
+    if F.method != "fused":
         return jax.scipy.linalg.solve_triangular(F.T, r, lower=True, trans="T")
     return jnp.matmul(F.inverse.T, r, precision=HIGHEST)
 
@@ -178,3 +190,112 @@ def _pallas(n: int, N: int, dtype, interpret: bool, num_warps: int):
 @functools.lru_cache(maxsize=None)
 def _pallas_solve(N: int, dtype, interpret: bool):
     return _call(_solve_kernel, (N,), dtype, interpret, _warps(N))
+
+
+# ----------------------------------------------------------------------------------------------
+# The row-sweep triangular solves ("triton").
+
+SWEEP_BLOCK = 8
+"""Rows of L a sweep kernel loads at once: their loads do not depend on the solution, so issuing a
+block of them together hides the memory latency behind the previous block's arithmetic."""
+
+SWEEP_WARPS = 1
+"""One warp per lane: each step is a reduction over one row, cheapest within a warp."""
+
+
+def _sweep(kind: str, L: jax.Array, r: jax.Array) -> jax.Array:
+    """L⁻¹ r ("forward") or L⁻ᵀ r ("backward") for a vector r: the Triton kernel on a CUDA GPU,
+    XLA's triangular solve elsewhere."""
+    return lax.platform_dependent(
+        L, r, cuda=functools.partial(sweep_kernel, kind), default=functools.partial(_xla_triangular, kind))
+
+
+def _xla_triangular(kind: str, L, r):
+    return jax.scipy.linalg.solve_triangular(L, r, lower=True, trans="T" if kind == "backward" else 0)
+
+
+def sweep_kernel(kind: str, L: jax.Array, r: jax.Array, *, block: int = SWEEP_BLOCK,
+                 num_warps: int = SWEEP_WARPS, interpret: bool = False) -> jax.Array:
+    """The row-sweep kernel itself (`interpret=True` runs it in Pallas' interpreter, for tests).
+
+    L is read flat (row i at offset i·n) so that no padded copy of it is made; r and the result are
+    padded to the next power of two, Triton's block size."""
+    n = L.shape[-1]
+    N = _padded(n)
+    rp = jnp.zeros(N, r.dtype).at[:n].set(r) if N != n else r
+    call = _sweep_call(kind, n, L.dtype, block, interpret, num_warps)
+    return call(L.reshape(n * n), rp)[:n]
+
+
+def _rows(l_ref, k, *, n, N, B):
+    """Rows kB … kB + B − 1 of L, each masked to its lower triangle (rows past n load nothing)."""
+    idx = lax.broadcasted_iota(jnp.int32, (N,), 0)
+    zero = jnp.zeros((), l_ref.dtype)
+    rows = []
+    for j in range(B):
+        i = k * B + j
+        start = jnp.minimum(i, n - 1) * n
+        rows.append(_load(l_ref.at[_ds(start, N)], (idx <= i) & (i < n), zero))
+    return rows
+
+
+def _forward_kernel(l_ref, b_ref, x_ref, *, n: int, B: int):
+    """x_i = (b_i − Σ_{j<i} L_ij x_j) / L_ii, row by row."""
+    b = b_ref[...]
+    N = b.shape[0]
+    idx = lax.broadcasted_iota(jnp.int32, (N,), 0)
+    zero = jnp.zeros((), b.dtype)
+
+    def block(k, x):
+        rows = _rows(l_ref, k, n=n, N=N, B=B)
+        for j in range(B):
+            i = k * B + j
+            num = jnp.sum(jnp.where(idx < i, -rows[j] * x, jnp.where(idx == i, b, zero)))
+            x = jnp.where((idx == i) & (i < n), num / jnp.sum(jnp.where(idx == i, rows[j], zero)), x)
+        return x
+
+    x_ref[...] = lax.fori_loop(0, _cdiv(n, B), block, jnp.zeros_like(b))
+
+
+def _backward_kernel(l_ref, y_ref, x_ref, *, n: int, B: int):
+    """Lᵀx = y from the last row up: x_i = y_i / L_ii, then y_j −= L_ij x_i for j < i (row i of L
+    is column i of Lᵀ), so the sweep reads L by rows too."""
+    y = y_ref[...]
+    N = y.shape[0]
+    idx = lax.broadcasted_iota(jnp.int32, (N,), 0)
+    zero = jnp.zeros((), y.dtype)
+    nb = _cdiv(n, B)
+
+    def block(kk, y):
+        k = nb - 1 - kk
+        rows = _rows(l_ref, k, n=n, N=N, B=B)
+        for j in reversed(range(B)):
+            i = k * B + j
+            xi = jnp.sum(jnp.where(idx == i, y, zero)) / jnp.sum(jnp.where(idx == i, rows[j], zero))
+            # a row past n (the last block's tail) is all zeros: 0/0 must not reach y
+            y = jnp.where(i < n, jnp.where(idx == i, xi, jnp.where(idx < i, y - xi * rows[j], y)), y)
+        return y
+
+    x_ref[...] = lax.fori_loop(0, nb, block, y)
+
+
+def _cdiv(a: int, b: int) -> int:
+    return -(-a // b)
+
+
+def _ds(start, size: int):
+    from jax.experimental import pallas as pl
+
+    return pl.ds(start, size)
+
+
+def _load(ref, mask, other):
+    from jax.experimental.pallas import triton as plt
+
+    return plt.load(ref, mask=mask, other=other)
+
+
+@functools.lru_cache(maxsize=None)
+def _sweep_call(kind: str, n: int, dtype, block: int, interpret: bool, num_warps: int):
+    kernel = _forward_kernel if kind == "forward" else _backward_kernel
+    return _call(functools.partial(kernel, n=n, B=block), (_padded(n),), dtype, interpret, num_warps)

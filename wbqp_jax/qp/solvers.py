@@ -120,7 +120,9 @@ class InteriorPoint:
         CPU, cuSOLVER / cuBLAS batched kernels on a GPU) or `"fused"` (one Pallas kernel per lane
         that factors and inverts in registers, a second one per vector solve, matrix products for
         matrix right-hand sides; meant for large `vmap` batches on a GPU; off the GPU it runs
-        interpreted and is slow). Same iterates up to rounding; its GPU speed is not yet measured.
+        interpreted and is slow), or `"triton"` (the factor of `"xla"`; on a CUDA GPU its vector
+        triangular solves are a Pallas row-sweep kernel per lane, elsewhere it is `"xla"` exactly).
+        Same iterates up to rounding.
       compaction: under `vmap`, once at most this fraction of the lanes is still iterating, the loop
         gathers them into a batch of that size and finishes there (recursively; `wbqp_jax.qp.batching`),
         instead of running the whole batch until its slowest lane stops. Each lane runs the same
@@ -169,8 +171,8 @@ class InteriorPoint:
                              "scaling from q) or None (dtype default).")
         if self.kkt not in (None, "normal", "schur"):
             raise ValueError(f"InteriorPoint(kkt={self.kkt!r}) must be None, 'normal' or 'schur'.")
-        if self.cholesky not in ("xla", "fused"):
-            raise ValueError(f"InteriorPoint(cholesky={self.cholesky!r}) must be 'xla' or 'fused'.")
+        if self.cholesky not in ("xla", "fused", "triton"):
+            raise ValueError(f"InteriorPoint(cholesky={self.cholesky!r}) must be 'xla', 'fused' or 'triton'.")
         _check_compaction(self)
 
 
