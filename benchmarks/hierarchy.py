@@ -47,7 +47,7 @@ def parse():
     ap.add_argument("--max-iter", type=int, default=50,
                     help="solver iteration cap per level (the controller's float32 default is 20, "
                          "`control.controller.default_solver`)")
-    ap.add_argument("--cholesky", choices=["xla", "fused", "triton"], default="xla",
+    ap.add_argument("--cholesky", choices=["xla", "fused", "triton"], default="triton",
                     help="factorization of the level solver (`InteriorPoint(cholesky=...)`; fused, triton: GPU batches)")
     ap.add_argument("--compaction", type=float, default=None,
                     help="`InteriorPoint(compaction=...)`: fraction of lanes below which the unfinished ones "

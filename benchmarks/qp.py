@@ -45,7 +45,7 @@ def parse():
     ap.add_argument("--solvers", nargs="+", default=["ipm", "ipm_elim", "admm"],
                     help="ours: ipm (InteriorPoint), ipm_normal / ipm_schur (InteriorPoint(kkt=...)), "
                          "ipm_elim (InteriorPoint(eliminate_equalities=True)), "
-                         "ipm_fused / ipm_triton (InteriorPoint(cholesky='fused' / 'triton'), for GPU batches), admm; ipm_plain / "
+                         "ipm_fused / ipm_xla (InteriorPoint(cholesky='fused' / 'xla'), GPU comparisons), admm; ipm_plain / "
                          "admm_plain: compaction=0 (every lane runs until the slowest stops)")
     ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp", "osqp", "clarabel", "qpax"])
     ap.add_argument("--tol", type=float, default=1e-6)
@@ -54,6 +54,9 @@ def parse():
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--pin-core", type=int, default=None, metavar="K",
                     help="run the whole process on CPU core K (set before JAX starts; Linux)")
+    ap.add_argument("--profile", default=None, metavar="DIR",
+                    help="trace one call of each of our solvers at the largest batch with jax.profiler into "
+                         "DIR/FORM_DTYPE_SOLVER (summarize with benchmarks/trace_summary.py)")
     ap.add_argument("--out", default="benchmarks/out/qp", help="output prefix: writes PREFIX.json and PREFIX.md")
     a = ap.parse_args()
     if a.quick:
@@ -98,8 +101,8 @@ def main():
             return InteriorPoint(tol=tol, rtol=rtol, kkt="schur")
         if name == "ipm_fused":
             return InteriorPoint(tol=tol, rtol=rtol, cholesky="fused")
-        if name == "ipm_triton":
-            return InteriorPoint(tol=tol, rtol=rtol, cholesky="triton")
+        if name == "ipm_xla":  # cuBLAS' triangular solves (the default before the row-sweep kernel)
+            return InteriorPoint(tol=tol, rtol=rtol, cholesky="xla")
         if name == "ipm_elim":
             return InteriorPoint(tol=tol, rtol=rtol, eliminate_equalities=True)
         if name == "admm":
@@ -127,7 +130,11 @@ def main():
                         fn = jax.jit(jax.vmap(lambda p: solve_qp(p, solver)))
                         arg = qp_b
                     row = _time_jax(fn, arg, args.repeats)
-                    sol = row.pop("out")
+                    sol, compiled = row.pop("out"), row.pop("compiled")
+                    if args.profile and B == max_b:
+                        trace_dir = os.path.join(args.profile, f"{form}_{dtype}_{name}")
+                        with jax.profiler.trace(trace_dir, create_perfetto_trace=True):
+                            jax.block_until_ready(compiled(arg))
                     status = np.atleast_1d(np.asarray(sol.status))
                     iters = np.atleast_1d(np.asarray(sol.iterations))
                     x = np.atleast_2d(np.asarray(sol.x, np.float64))
@@ -177,7 +184,7 @@ def _time_jax(fn, arg, repeats):
         t = time.perf_counter()
         out = jax.block_until_ready(compiled(arg))
         times.append(time.perf_counter() - t)
-    return dict(compile_s=compile_s, steady_s=statistics.median(times), out=out)
+    return dict(compile_s=compile_s, steady_s=statistics.median(times), out=out, compiled=compiled)
 
 
 def _dense_fields(qp_np, i):

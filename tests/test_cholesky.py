@@ -1,8 +1,8 @@
-"""The step-matrix factorizations (`wbqp_jax.qp.cholesky`): the fused kernel against NumPy and LAPACK.
+"""The step-matrix factorizations (`wbqp_jax.qp.cholesky`): the Pallas kernels against NumPy and LAPACK.
 
-On this CPU the Pallas kernel runs in its interpreter: the same program (padding, masked column reads,
-forward substitution), so these tests check its arithmetic; its speed is a GPU matter
-(benchmarks/cholesky.py, benchmarks/hierarchy.py --cholesky fused).
+On this CPU the Pallas kernels (the fused factor, the row sweeps of "triton") run in their interpreter:
+the same programs (padding, masked row and column reads, the substitutions), so these tests check their
+arithmetic; their speed is a GPU matter (benchmarks/cholesky.py, benchmarks/hierarchy.py --cholesky).
 """
 
 import jax
@@ -84,7 +84,7 @@ def test_interior_point_with_fused_factor_matches_xla(dtype):
     one, and the same solution to the solver's tolerance."""
     qp = jax.tree_util.tree_map(lambda a: jnp.asarray(a, dtype), wbc_batch(5, 8, "reduced"))
     sols = {m: jax.jit(jax.vmap(lambda p, m=m: solve_qp(p, InteriorPoint(cholesky=m))))(qp)
-            for m in cholesky.METHODS}
+            for m in ("xla", "fused")}
     a, b = sols["xla"], sols["fused"]
     assert np.all(np.asarray(a.status) == Status.SOLVED) and np.all(np.asarray(b.status) == Status.SOLVED)
     assert np.max(np.abs(np.asarray(a.iterations) - np.asarray(b.iterations))) <= 1
@@ -99,5 +99,58 @@ def test_gradients_with_fused_factor_match_xla():
     def loss(q, m):
         return jnp.dot(w, solve_qp(qp.replace(q=q), InteriorPoint(tol=1e-10, cholesky=m)).x)
 
-    g = {m: np.asarray(jax.jit(jax.grad(loss), static_argnums=1)(qp.q, m)) for m in cholesky.METHODS}
+    g = {m: np.asarray(jax.jit(jax.grad(loss), static_argnums=1)(qp.q, m)) for m in ("xla", "fused")}
     np.testing.assert_allclose(g["fused"], g["xla"], rtol=1e-5, atol=1e-8 * np.max(np.abs(g["xla"])))
+
+
+def _lower_with_garbage(rng, batch, n, dtype):
+    """Cholesky factors of SPD matrices, with junk above the diagonal (the sweeps must not read it)."""
+    L = np.linalg.cholesky(_spd(rng, batch, n, 1e3))
+    return L, (L + np.triu(np.full((n, n), 7.0), 1)).astype(dtype)
+
+
+@pytest.mark.parametrize("n,block", [(1, 8), (7, 8), (8, 8), (9, 4), (16, 1), (33, 8)])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_row_sweep_kernels_match_numpy(n, block, dtype):
+    # sizes below, at and past a power of two and past a whole block: padded vectors, a partial last block
+    rng = np.random.default_rng(10 * n + block)
+    L, L_in = _lower_with_garbage(rng, 3, n, dtype)
+    r = rng.standard_normal((3, n))
+    sweep = jax.jit(jax.vmap(lambda L, r: tuple(
+        cholesky.sweep_kernel(kind, L, r, block=block, interpret=True) for kind in ("forward", "backward"))))
+    fwd, bwd = (np.asarray(v, np.float64) for v in sweep(jnp.asarray(L_in), jnp.asarray(r, dtype)))
+    ref_f = np.linalg.solve(L, r[..., None])[..., 0]
+    ref_b = np.linalg.solve(L.transpose(0, 2, 1), r[..., None])[..., 0]
+    tol = 1e-12 if dtype == np.float64 else 1e-5
+    np.testing.assert_allclose(fwd, ref_f, rtol=0, atol=tol * np.max(np.abs(ref_f)))
+    np.testing.assert_allclose(bwd, ref_b, rtol=0, atol=tol * np.max(np.abs(ref_b)))
+
+
+def test_row_sweep_of_a_failed_factor_is_nan():
+    # A failed Cholesky leaves NaN in L: the sweep must carry it (the interior point reads NaN as a
+    # failed step), never turn it into a finite solution.
+    L = np.linalg.cholesky(_spd(np.random.default_rng(2), 1, 12, 1e2)[0])
+    L[5, 5] = np.nan
+    for kind in ("forward", "backward"):
+        x = cholesky.sweep_kernel(kind, jnp.asarray(L), jnp.ones(12), interpret=True)
+        assert np.isnan(np.asarray(x)).any(), kind
+
+
+def test_triton_is_the_xla_program_off_a_gpu():
+    # On this CPU "triton" must lower to XLA's triangular solves only (no Pallas call) and give
+    # bit-identical solves.
+    rng = np.random.default_rng(4)
+    M = jnp.asarray(_spd(rng, 4, 10, 1e2))
+    r = jnp.asarray(rng.standard_normal((4, 10)))
+    run = {m: jax.jit(jax.vmap(lambda M, r, m=m: cholesky.solve(cholesky.factor(M, m), r))) for m in ("xla", "triton")}
+    calls = [ln for ln in run["triton"].lower(M, r).compile().as_text().splitlines() if "custom-call(" in ln]
+    assert not [ln for ln in calls if "triton" in ln.split("metadata=")[0].lower()]
+    np.testing.assert_array_equal(np.asarray(run["triton"](M, r)), np.asarray(run["xla"](M, r)))
+
+
+def test_default_interior_point_is_triton_and_equals_xla_here():
+    assert InteriorPoint().cholesky == "triton"
+    qp = jax.tree_util.tree_map(lambda a: jnp.asarray(a[0]), wbc_batch(7, 1, "reduced"))
+    a, b = (jax.jit(lambda p, m=m: solve_qp(p, InteriorPoint(cholesky=m)))(qp) for m in ("xla", "triton"))
+    assert int(a.status) == int(b.status) == Status.SOLVED and int(a.iterations) == int(b.iterations)
+    np.testing.assert_array_equal(np.asarray(a.x), np.asarray(b.x))

@@ -475,7 +475,9 @@ def converged(r: Residuals, tol, rtol):
 # Dense factorizations.
 
 
-def chol_factor(M, method: str = "xla") -> cholesky.Factor:
+def chol_factor(M, method: str = "triton") -> cholesky.Factor:
+    # "triton" is "xla" off a CUDA GPU; on one, ADMM's and the rank check's vector solves use the
+    # row-sweep kernel as the interior point's do.
     return cholesky.factor(M, method)
 
 

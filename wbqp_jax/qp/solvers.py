@@ -116,13 +116,14 @@ class InteriorPoint:
         scale (unlike the normal form's AᵀA/δ), so P's small directions in null(A) keep their
         precision. None → 1; 0 turns it off (`Stack.resolve` does: its level QPs carry a
         regularization of P and were validated without it). Ignored by the normal form.
-      cholesky: how the step matrices are factored (`wbqp_jax.qp.cholesky`): `"xla"` (LAPACK on the
-        CPU, cuSOLVER / cuBLAS batched kernels on a GPU) or `"fused"` (one Pallas kernel per lane
-        that factors and inverts in registers, a second one per vector solve, matrix products for
-        matrix right-hand sides; meant for large `vmap` batches on a GPU; off the GPU it runs
-        interpreted and is slow), or `"triton"` (the factor of `"xla"`; on a CUDA GPU its vector
-        triangular solves are a Pallas row-sweep kernel per lane, elsewhere it is `"xla"` exactly).
-        Same iterates up to rounding.
+      cholesky: how the step matrices are factored (`wbqp_jax.qp.cholesky`). `"triton"` (the
+        default): `jnp.linalg.cholesky` (LAPACK on the CPU, cuSOLVER's batched potrf on a GPU), and on
+        a CUDA GPU each triangular solve with a vector is a Pallas row-sweep kernel per lane; elsewhere
+        it is exactly `"xla"`. On an H200 (float32, batch 4096) it cut the cascade from 197 to 125 ms
+        and the full level from 13.4 to 9.5 µs/QP (benchmarks/RESULTS.md, "sixteenth session").
+        `"xla"`: XLA's triangular solves everywhere (cuBLAS' batched trsm on a GPU). `"fused"`: one
+        Pallas kernel per lane that factors and inverts in registers (slower than both on an H200;
+        interpreted, and slow, off the GPU). All three give the same iterates up to rounding.
       compaction: under `vmap`, once at most this fraction of the lanes is still iterating, the loop
         gathers them into a batch of that size and finishes there (recursively; `wbqp_jax.qp.batching`),
         instead of running the whole batch until its slowest lane stops. Each lane runs the same
@@ -155,7 +156,7 @@ class InteriorPoint:
     cost_ratio: float | None = None
     eliminate_equalities: bool = False
     kkt: str | None = None
-    cholesky: str = "xla"
+    cholesky: str = "triton"
     augment: float | None = None
     compaction: float = 0.125
     check_convexity: bool = True
