@@ -30,6 +30,10 @@ def parse():
     ap.add_argument("--warps", type=int, nargs="*", default=[4, 8, 16], help="num_warps of the fused kernel")
     ap.add_argument("--sweep", type=str, nargs="*", default=["8x1", "4x1", "16x1", "8x2"],
                     help="BLOCKxWARPS of the triton row-sweep kernel (rows loaded at once, num_warps)")
+    ap.add_argument("--forward-rhs", type=int, nargs="*", default=[6, 48],
+                    help="columns of L⁻¹R timed alone (Y = L⁻¹Aᵀ: m_eq of the reduced and full levels)")
+    ap.add_argument("--forward-columns", type=int, nargs="*", default=[4, 8, 16],
+                    help="columns per program of the triton column-block kernel")
     ap.add_argument("--chain", type=int, default=8, help="dependent vector solves per timed call")
     ap.add_argument("--repeats", type=int, default=20)
     ap.add_argument("--out", default="benchmarks/out/cholesky", help="output prefix: PREFIX.json")
@@ -134,9 +138,44 @@ def main():
             print(f"n {n:4d} {method:8s} warps {str(warps):4s}  factor {t_f:7.3f} ms  "
                   f"vector solve {t_v / args.chain:7.3f} ms  {args.rhs}-column solve {t_m:7.3f} ms  "
                   f"err {err:.1e} / {err_v:.1e}  (compile {c_f + c_v + c_m:.1f} s)", flush=True)
+    rows += forward_matrix_rows(args, cholesky, rng, dev)
     with open(args.out + ".json", "w") as fh:
         json.dump(dict(device=dev.device_kind, jax=jax.__version__, dtype=args.dtype, batch=args.batch,
                        rhs=args.rhs, rows=rows), fh, indent=1)
+
+
+def forward_matrix_rows(args, cholesky, rng, dev):
+    """L⁻¹R alone (the Schur step's Y = L⁻¹Aᵀ): XLA's triangular solve (cuBLAS' trsm on a GPU) against
+    the column-block row sweep at several block widths."""
+    import jax
+    import jax.numpy as jnp
+
+    rows = []
+    for n in args.sizes:
+        L = np.linalg.cholesky(spd_batch(rng, args.batch, n, "float64")).astype(args.dtype)
+        Lj = jax.device_put(jnp.asarray(L), dev)
+        for m in args.forward_rhs:
+            R = rng.standard_normal((args.batch, n, m)).astype(args.dtype)
+            ref = np.linalg.solve(L.astype(np.float64), R.astype(np.float64))
+            Rj = jax.device_put(jnp.asarray(R), dev)
+            variants = [("xla", None)] + [("triton", c) for c in args.forward_columns]
+            for method, c in variants:
+                if method == "xla":
+                    f = jax.jit(jax.vmap(lambda L, R: jax.scipy.linalg.solve_triangular(L, R, lower=True)))
+                else:
+                    f = jax.jit(jax.vmap(lambda L, R, c=c: cholesky.sweep_columns_kernel(
+                        L, R, columns=c, interpret=cholesky._interpret())))
+                try:
+                    c_t, t, X = timed(f, (Lj, Rj), args.repeats)
+                except Exception as e:
+                    print(f"n {n} L⁻¹R m {m} {method} {c}: failed: {type(e).__name__}: {str(e)[:300]}", flush=True)
+                    continue
+                err = float(np.max(np.abs(np.asarray(X, np.float64) - ref)) / np.max(np.abs(ref)))
+                rows.append(dict(n=n, kind="forward_matrix", rhs=m, method=method, columns=c, ms=t, rel_err=err,
+                                 compile_s=c_t))
+                print(f"n {n:4d} L⁻¹R with {m:3d} columns  {method:6s} columns/program {str(c):4s}  {t:7.3f} ms  "
+                      f"err {err:.1e}", flush=True)
+    return rows
 
 
 if __name__ == "__main__":

@@ -126,6 +126,21 @@ def test_row_sweep_kernels_match_numpy(n, block, dtype):
     np.testing.assert_allclose(bwd, ref_b, rtol=0, atol=tol * np.max(np.abs(ref_b)))
 
 
+@pytest.mark.parametrize("n,m,columns", [(1, 1, 8), (9, 3, 8), (17, 6, 8), (20, 19, 8), (33, 48, 16)])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_column_sweep_kernel_matches_numpy(n, m, columns, dtype):
+    # Y = L⁻¹Aᵀ of the Schur step: one column block, several, a partial last one, more columns than rows
+    rng = np.random.default_rng(100 * n + m)
+    L, L_in = _lower_with_garbage(rng, 2, n, dtype)
+    R = rng.standard_normal((2, n, m))
+    X = jax.jit(jax.vmap(lambda L, R: cholesky.sweep_columns_kernel(L, R, columns=columns, interpret=True)))(
+        jnp.asarray(L_in), jnp.asarray(R, dtype))
+    ref = np.linalg.solve(L, R)
+    tol = 1e-12 if dtype == np.float64 else 1e-5
+    assert X.shape == R.shape and X.dtype == dtype
+    np.testing.assert_allclose(np.asarray(X, np.float64), ref, rtol=0, atol=tol * np.max(np.abs(ref)))
+
+
 def test_row_sweep_of_a_failed_factor_is_nan():
     # A failed Cholesky leaves NaN in L: the sweep must carry it (the interior point reads NaN as a
     # failed step), never turn it into a finite solution.
@@ -134,6 +149,8 @@ def test_row_sweep_of_a_failed_factor_is_nan():
     for kind in ("forward", "backward"):
         x = cholesky.sweep_kernel(kind, jnp.asarray(L), jnp.ones(12), interpret=True)
         assert np.isnan(np.asarray(x)).any(), kind
+    X = cholesky.sweep_columns_kernel(jnp.asarray(L), jnp.ones((12, 3)), interpret=True)
+    assert np.isnan(np.asarray(X)).any(axis=0).all()
 
 
 def test_triton_is_the_xla_program_off_a_gpu():
@@ -142,10 +159,13 @@ def test_triton_is_the_xla_program_off_a_gpu():
     rng = np.random.default_rng(4)
     M = jnp.asarray(_spd(rng, 4, 10, 1e2))
     r = jnp.asarray(rng.standard_normal((4, 10)))
-    run = {m: jax.jit(jax.vmap(lambda M, r, m=m: cholesky.solve(cholesky.factor(M, m), r))) for m in ("xla", "triton")}
+    run = {m: jax.jit(jax.vmap(lambda M, r, m=m: (cholesky.solve(cholesky.factor(M, m), r),
+                                                  cholesky.forward(cholesky.factor(M, m), jnp.outer(r, r)[:, :3]))))
+           for m in ("xla", "triton")}
     calls = [ln for ln in run["triton"].lower(M, r).compile().as_text().splitlines() if "custom-call(" in ln]
     assert not [ln for ln in calls if "triton" in ln.split("metadata=")[0].lower()]
-    np.testing.assert_array_equal(np.asarray(run["triton"](M, r)), np.asarray(run["xla"](M, r)))
+    for a, b in zip(run["triton"](M, r), run["xla"](M, r)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_default_interior_point_is_triton_and_equals_xla_here():

@@ -14,9 +14,10 @@ Three methods, the same contract (`factor(M, method)` then `solve(F, r)`, F a `F
 - ``"triton"``: the factor of ``"xla"``; on a CUDA GPU each triangular solve with a vector is one
   Pallas (Triton) kernel per lane that sweeps the rows of L, reading each row once as it needs it
   (cuBLAS' batched trsm ran the cascade's vector solves at about a third of the card's bandwidth,
-  benchmarks/RESULTS.md "GPU profile"). Matrix right-hand sides, and every solve off a CUDA GPU, are
-  those of ``"xla"`` (chosen when the program is lowered, `lax.platform_dependent`), so on a CPU the
-  two methods are the same program.
+  benchmarks/RESULTS.md "GPU profile"), and L⁻¹R for a matrix R (the Schur step's Y = L⁻¹Aᵀ) is a
+  grid of such sweeps, one per block of columns. Other matrix solves, and every solve off a CUDA GPU,
+  are those of ``"xla"`` (chosen when the program is lowered, `lax.platform_dependent`), so on a CPU
+  the two methods are the same program.
 
 Forming L⁻¹ costs no accuracy that matters here: the forward error of Wᵀ W r and of two triangular
 solves are both O(κ(M) ε), and the float32 interior point refines every Newton solve against the
@@ -86,8 +87,8 @@ def solve(F: Factor, r: jax.Array) -> jax.Array:
 
 def forward(F: Factor, r: jax.Array) -> jax.Array:
     """L⁻¹ r (vector or matrix r): half of a solve, M⁻¹ r = L⁻ᵀ(L⁻¹ r)."""
-    if F.method == "triton" and r.ndim == 1:
-        return _sweep("forward", F.T, r)
+    if F.method == "triton":
+        return _sweep("forward", F.T, r) if r.ndim == 1 else _sweep_columns(F.T, r)
     if F.method != "fused":
         return jax.scipy.linalg.solve_triangular(F.T, r, lower=True)
     return jnp.matmul(F.inverse, r, precision=HIGHEST)
@@ -210,6 +211,12 @@ def _sweep(kind: str, L: jax.Array, r: jax.Array) -> jax.Array:
         L, r, cuda=functools.partial(sweep_kernel, kind), default=functools.partial(_xla_triangular, kind))
 
 
+def _sweep_columns(L: jax.Array, R: jax.Array) -> jax.Array:
+    """L⁻¹R for a matrix R (the Schur step's Y = L⁻¹Aᵀ): the column-block kernel on a CUDA GPU."""
+    return lax.platform_dependent(
+        L, R, cuda=sweep_columns_kernel, default=functools.partial(_xla_triangular, "forward"))
+
+
 def _xla_triangular(kind: str, L, r):
     return jax.scipy.linalg.solve_triangular(L, r, lower=True, trans="T" if kind == "backward" else 0)
 
@@ -225,6 +232,28 @@ def sweep_kernel(kind: str, L: jax.Array, r: jax.Array, *, block: int = SWEEP_BL
     rp = jnp.zeros(N, r.dtype).at[:n].set(r) if N != n else r
     call = _sweep_call(kind, n, L.dtype, block, interpret, num_warps)
     return call(L.reshape(n * n), rp)[:n]
+
+
+SWEEP_COLUMNS = 16
+"""Right-hand sides one program of the column-block kernel carries (an N × 16 block: 64 registers a
+thread of one warp at N = 128). Wider blocks read L fewer times but fit fewer resident programs; on an
+H200 at batch 4096, 48 columns took 0.99 ms with 16 against 1.38 with 8 and 1.34 with cuBLAS' trsm
+(n = 110; benchmarks/cholesky.py --forward-columns)."""
+
+
+def sweep_columns_kernel(L: jax.Array, R: jax.Array, *, block: int = SWEEP_BLOCK, columns: int = SWEEP_COLUMNS,
+                         num_warps: int = SWEEP_WARPS, interpret: bool = False) -> jax.Array:
+    """L⁻¹R for an n × m matrix R: a grid of one program per block of `columns` columns (per lane under
+    `vmap`), each sweeping the rows of L once for all its columns. R is padded to N × (blocks · columns)."""
+    n, m = R.shape
+    if m == 0:
+        return R
+    N = _padded(n)
+    c = min(columns, max(2, 1 << (m - 1).bit_length()))
+    nb = _cdiv(m, c)
+    Rp = jnp.zeros((N, nb * c), R.dtype).at[:n, :m].set(R)
+    call = _columns_call(n, N, c, nb, L.dtype, block, interpret, num_warps)
+    return call(L.reshape(n * n), Rp)[:n, :m]
 
 
 def _rows(l_ref, k, *, n, N, B):
@@ -277,6 +306,42 @@ def _backward_kernel(l_ref, y_ref, x_ref, *, n: int, B: int):
         return y
 
     x_ref[...] = lax.fori_loop(0, nb, block, y)
+
+
+def _forward_columns_kernel(l_ref, b_ref, x_ref, *, n: int, B: int):
+    """X_i = (B_i − L_i,<i X_<i) / L_ii for a block of columns at once. X is zero from row i down when
+    row i is solved, so the product needs no mask past the row's own triangle."""
+    N, c = b_ref.shape
+    idx = lax.broadcasted_iota(jnp.int32, (N,), 0)
+    ridx = lax.broadcasted_iota(jnp.int32, (N, c), 0)
+    zero = jnp.zeros((), b_ref.dtype)
+
+    def block(k, X):
+        rows = _rows(l_ref, k, n=n, N=N, B=B)
+        for j in range(B):
+            i = k * B + j
+            t = jnp.sum(rows[j][:, None] * X, axis=0, keepdims=True)
+            d = jnp.sum(jnp.where(idx == i, rows[j], zero))
+            X = jnp.where((ridx == i) & (i < n), (b_ref[_ds(i, 1), :] - t) / d, X)
+        return X
+
+    x_ref[...] = lax.fori_loop(0, _cdiv(n, B), block, jnp.zeros((N, c), b_ref.dtype))
+
+
+@functools.lru_cache(maxsize=None)
+def _columns_call(n: int, N: int, c: int, nb: int, dtype, block: int, interpret: bool, num_warps: int):
+    from jax.experimental import pallas as pl
+
+    params = {}
+    if not interpret:
+        from jax.experimental.pallas import triton as plt
+
+        params["compiler_params"] = plt.CompilerParams(num_warps=num_warps)
+    cols = pl.BlockSpec((N, c), lambda j: (0, j))
+    return pl.pallas_call(
+        functools.partial(_forward_columns_kernel, n=n, B=block), grid=(nb,),
+        in_specs=[pl.no_block_spec, cols], out_specs=cols,
+        out_shape=jax.ShapeDtypeStruct((N, nb * c), dtype), interpret=interpret, **params)
 
 
 def _cdiv(a: int, b: int) -> int:
