@@ -204,17 +204,31 @@ SWEEP_WARPS = 1
 """One warp per lane: each step is a reduction over one row, cheapest within a warp."""
 
 
+@functools.partial(jax.custom_jvp, nondiff_argnums=(0,))
 def _sweep(kind: str, L: jax.Array, r: jax.Array) -> jax.Array:
-    """L⁻¹ r ("forward") or L⁻ᵀ r ("backward") for a vector r: the Triton kernel on a CUDA GPU,
-    XLA's triangular solve elsewhere."""
-    return lax.platform_dependent(
-        L, r, cuda=functools.partial(sweep_kernel, kind), default=functools.partial(_xla_triangular, kind))
+    """L⁻¹ r ("forward") or L⁻ᵀ r ("backward") for a vector r, or L⁻¹R for a matrix R ("forward"
+    only: the Schur step's Y = L⁻¹Aᵀ): the Triton kernels on a CUDA GPU, XLA's triangular solve
+    elsewhere."""
+    kernel = functools.partial(sweep_kernel, kind) if r.ndim == 1 else sweep_columns_kernel
+    return lax.platform_dependent(L, r, cuda=kernel, default=functools.partial(_xla_triangular, kind))
+
+
+@_sweep.defjvp
+def _sweep_jvp(kind, primals, tangents):
+    # Pallas calls have no transpose (and no batched JVP), so derivatives never go through the
+    # kernel: from L x = r (or Lᵀx = r), dx = L⁻¹(dr − dL x) (or L⁻ᵀ(dr − dLᵀx)) by XLA's solve,
+    # linear in (dL, dr) and differentiable to any order. Only second-order derivatives of the
+    # solvers reach this (their first order is the implicit rule of `wbqp_jax.qp.diff`).
+    L, r = primals
+    dL, dr = tangents
+    x = _sweep(kind, L, r)
+    dLx = jnp.matmul(dL if kind == "forward" else dL.T, x, precision=HIGHEST)
+    return x, _xla_triangular(kind, L, dr - dLx)
 
 
 def _sweep_columns(L: jax.Array, R: jax.Array) -> jax.Array:
-    """L⁻¹R for a matrix R (the Schur step's Y = L⁻¹Aᵀ): the column-block kernel on a CUDA GPU."""
-    return lax.platform_dependent(
-        L, R, cuda=sweep_columns_kernel, default=functools.partial(_xla_triangular, "forward"))
+    """L⁻¹R for a matrix R: the column-block kernel on a CUDA GPU."""
+    return _sweep("forward", L, R)
 
 
 def _xla_triangular(kind: str, L, r):
