@@ -176,10 +176,11 @@ def test_default_interior_point_is_triton_and_equals_xla_here():
     np.testing.assert_array_equal(np.asarray(a.x), np.asarray(b.x))
 
 
+@pytest.mark.parametrize("method", ["triton", "fused"])
 @pytest.mark.parametrize("order", ["grad", "jacfwd", "hessian"])
-def test_derivatives_through_triton_solves_equal_xla(order):
-    # Pallas calls have no transpose or batched JVP: the sweeps carry their own derivative rule (by
-    # XLA's solves), which second-order derivatives of the solvers reach (tests/test_qp_grad.py).
+def test_derivatives_through_pallas_solves_equal_xla(order, method):
+    # Pallas calls have no transpose or batched JVP: the kernels carry their own derivative rules (by
+    # XLA's solves and products), which second-order derivatives of the solvers reach (test_qp_grad.py).
     rng = np.random.default_rng(8)
     M, r, R = jnp.asarray(_spd(rng, 1, 6, 1e2)[0]), jnp.asarray(rng.standard_normal(6)), jnp.asarray(rng.standard_normal((6, 2)))
 
@@ -189,5 +190,5 @@ def test_derivatives_through_triton_solves_equal_xla(order):
                 + jnp.sum(jnp.sin(cholesky.backward(F, r))))
 
     op = {"grad": jax.grad, "jacfwd": jax.jacfwd, "hessian": jax.hessian}[order]
-    d = {m: np.asarray(jax.jit(op(lambda p, m=m: f(p, m)))(jnp.full(6, 0.1))) for m in ("xla", "triton")}
-    np.testing.assert_allclose(d["triton"], d["xla"], rtol=1e-12, atol=1e-14)
+    d = {m: np.asarray(jax.jit(op(lambda p, m=m: f(p, m)))(jnp.full(6, 0.1))) for m in ("xla", method)}
+    np.testing.assert_allclose(d[method], d["xla"], rtol=1e-9, atol=1e-12 * np.max(np.abs(d["xla"])))

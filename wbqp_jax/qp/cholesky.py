@@ -66,7 +66,7 @@ def factor(M: jax.Array, method: str = "xla") -> Factor:
     n = M.shape[-1]
     if method != "fused" or n == 0:
         return Factor(jnp.linalg.cholesky(M, symmetrize_input=False), "xla" if n == 0 else method, n)
-    return Factor(_inverse_factor(M), "fused", n)
+    return Factor(_fused_inverse(M), "fused", n)
 
 
 def solve(F: Factor, r: jax.Array) -> jax.Array:
@@ -81,7 +81,7 @@ def solve(F: Factor, r: jax.Array) -> jax.Array:
     if r.ndim == 1:
         N = F.T.shape[-1]
         rp = jnp.zeros(N, r.dtype).at[: F.n].set(r) if N != F.n else r
-        return _pallas_solve(N, F.T.dtype, _interpret())(F.T, rp)[: F.n]
+        return _fused_solve(F.T, rp)[: F.n]
     return product_solve(F, r)
 
 
@@ -162,6 +162,41 @@ def _solve_kernel(w_ref, r_ref, x_ref):
     W = w_ref[...]
     y = jnp.sum(W * r_ref[...][None, :], axis=1)          # W r
     x_ref[...] = jnp.sum(W * y[:, None], axis=0)          # Wᵀ y
+
+
+# Pallas calls have no transpose (and no batched JVP): like the row sweeps, the fused kernels carry
+# their own derivative rules, by XLA products, so jax.hessian through a solver works with them too.
+
+
+@jax.custom_jvp
+def _fused_inverse(M: jax.Array) -> jax.Array:
+    return _inverse_factor(M)
+
+
+@_fused_inverse.defjvp
+def _fused_inverse_jvp(primals, tangents):
+    # L = W⁻¹ and dL = L Φ(W dM Wᵀ) (Φ: lower triangle, half the diagonal; jnp.linalg.cholesky's
+    # rule), so dW = −W dL W = −Φ(W dM Wᵀ) W.
+    (M,), (dM,) = primals, tangents
+    Wp = _fused_inverse(M)
+    n = M.shape[-1]
+    W = Wp[:n, :n]
+    X = jnp.matmul(jnp.matmul(W, dM, precision=HIGHEST), W.T, precision=HIGHEST)
+    phi = jnp.tril(X) - 0.5 * jnp.diag(jnp.diag(X))
+    return Wp, jnp.zeros_like(Wp).at[:n, :n].set(-jnp.matmul(phi, W, precision=HIGHEST))
+
+
+@jax.custom_jvp
+def _fused_solve(Wp: jax.Array, rp: jax.Array) -> jax.Array:
+    return _pallas_solve(Wp.shape[-1], Wp.dtype, _interpret())(Wp, rp)
+
+
+@_fused_solve.defjvp
+def _fused_solve_jvp(primals, tangents):
+    # x = Wᵀ(W r): dx = dWᵀ(W r) + Wᵀ(dW r + W dr)
+    (Wp, rp), (dWp, drp) = primals, tangents
+    mv = functools.partial(jnp.matmul, precision=HIGHEST)
+    return _fused_solve(Wp, rp), mv(dWp.T, mv(Wp, rp)) + mv(Wp.T, mv(dWp, rp) + mv(Wp, drp))
 
 
 def _inverse_factor(M: jax.Array, num_warps: int | None = None) -> jax.Array:
