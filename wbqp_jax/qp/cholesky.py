@@ -79,16 +79,14 @@ def solve(F: Factor, r: jax.Array) -> jax.Array:
     if F.method == "triton":
         return backward(F, forward(F, r))
     if r.ndim == 1:
-        N = F.T.shape[-1]
-        rp = jnp.zeros(N, r.dtype).at[: F.n].set(r) if N != F.n else r
-        return _fused_solve(F.T, rp)[: F.n]
+        return _fused_solve(F.T, _pad(r, F.T.shape[-1]))[: F.n]
     return product_solve(F, r)
 
 
 def forward(F: Factor, r: jax.Array) -> jax.Array:
     """L⁻¹ r (vector or matrix r): half of a solve, M⁻¹ r = L⁻ᵀ(L⁻¹ r)."""
     if F.method == "triton":
-        return _sweep("forward", F.T, r) if r.ndim == 1 else _sweep_columns(F.T, r)
+        return _sweep("forward", F.T, r)
     if F.method != "fused":
         return jax.scipy.linalg.solve_triangular(F.T, r, lower=True)
     return jnp.matmul(F.inverse, r, precision=HIGHEST)
@@ -119,6 +117,11 @@ def _interpret() -> bool:
 
 def _padded(n: int) -> int:
     return max(16, 1 << (n - 1).bit_length())
+
+
+def _pad(r: jax.Array, N: int) -> jax.Array:
+    """The vector r with zeros up to length N (a kernel's power-of-two block)."""
+    return jnp.zeros(N, r.dtype).at[: r.shape[0]].set(r) if N != r.shape[0] else r
 
 
 def _warps(N: int) -> int:
@@ -207,10 +210,10 @@ def _inverse_factor(M: jax.Array, num_warps: int | None = None) -> jax.Array:
     return _pallas(n, N, M.dtype, _interpret(), num_warps or _warps(N))(Mp)
 
 
-def _call(kernel, out_shape: tuple, dtype, interpret: bool, num_warps: int):
+def _call(kernel, out_shape: tuple, dtype, interpret: bool, num_warps: int, **grid_specs):
     from jax.experimental import pallas as pl
 
-    params = {}
+    params = dict(grid_specs)
     if not interpret:
         from jax.experimental.pallas import triton as plt
 
@@ -261,11 +264,6 @@ def _sweep_jvp(kind, primals, tangents):
     return x, _xla_triangular(kind, L, dr - dLx)
 
 
-def _sweep_columns(L: jax.Array, R: jax.Array) -> jax.Array:
-    """L⁻¹R for a matrix R: the column-block kernel on a CUDA GPU."""
-    return _sweep("forward", L, R)
-
-
 def _xla_triangular(kind: str, L, r):
     return jax.scipy.linalg.solve_triangular(L, r, lower=True, trans="T" if kind == "backward" else 0)
 
@@ -277,10 +275,8 @@ def sweep_kernel(kind: str, L: jax.Array, r: jax.Array, *, block: int = SWEEP_BL
     L is read flat (row i at offset i·n) so that no padded copy of it is made; r and the result are
     padded to the next power of two, Triton's block size."""
     n = L.shape[-1]
-    N = _padded(n)
-    rp = jnp.zeros(N, r.dtype).at[:n].set(r) if N != n else r
     call = _sweep_call(kind, n, L.dtype, block, interpret, num_warps)
-    return call(L.reshape(n * n), rp)[:n]
+    return call(L.reshape(n * n), _pad(r, _padded(n)))[:n]
 
 
 SWEEP_COLUMNS = 16
@@ -381,16 +377,9 @@ def _forward_columns_kernel(l_ref, b_ref, x_ref, *, n: int, B: int):
 def _columns_call(n: int, N: int, c: int, nb: int, dtype, block: int, interpret: bool, num_warps: int):
     from jax.experimental import pallas as pl
 
-    params = {}
-    if not interpret:
-        from jax.experimental.pallas import triton as plt
-
-        params["compiler_params"] = plt.CompilerParams(num_warps=num_warps)
     cols = pl.BlockSpec((N, c), lambda j: (0, j))
-    return pl.pallas_call(
-        functools.partial(_forward_columns_kernel, n=n, B=block), grid=(nb,),
-        in_specs=[pl.no_block_spec, cols], out_specs=cols,
-        out_shape=jax.ShapeDtypeStruct((N, nb * c), dtype), interpret=interpret, **params)
+    return _call(functools.partial(_forward_columns_kernel, n=n, B=block), (N, nb * c), dtype, interpret, num_warps,
+                 grid=(nb,), in_specs=[pl.no_block_spec, cols], out_specs=cols)
 
 
 def _cdiv(a: int, b: int) -> int:

@@ -27,6 +27,8 @@ import math
 
 import numpy as np
 
+from wbqp_jax.qp import cholesky
+
 
 def _default_tol(dtype, tol, rtol):
     """The (tol, rtol) pair actually used for `dtype` (see the module docstring)."""
@@ -120,7 +122,7 @@ class InteriorPoint:
         default): `jnp.linalg.cholesky` (LAPACK on the CPU, cuSOLVER's batched potrf on a GPU), and on
         a CUDA GPU each triangular solve with a vector is a Pallas row-sweep kernel per lane; elsewhere
         it is exactly `"xla"`. On an H200 (float32, batch 4096) it cut the cascade from 197 to 125 ms
-        and the full level from 13.4 to 9.5 µs/QP (benchmarks/RESULTS.md, "sixteenth session").
+        and the full level from 12.9 to 9.1 µs/QP (benchmarks/RESULTS.md, "sixteenth session").
         `"xla"`: XLA's triangular solves everywhere (cuBLAS' batched trsm on a GPU). `"fused"`: one
         Pallas kernel per lane that factors and inverts in registers (slower than both on an H200;
         interpreted, and slow, off the GPU). All three give the same iterates up to rounding.
@@ -172,8 +174,8 @@ class InteriorPoint:
                              "scaling from q) or None (dtype default).")
         if self.kkt not in (None, "normal", "schur"):
             raise ValueError(f"InteriorPoint(kkt={self.kkt!r}) must be None, 'normal' or 'schur'.")
-        if self.cholesky not in ("xla", "fused", "triton"):
-            raise ValueError(f"InteriorPoint(cholesky={self.cholesky!r}) must be 'xla', 'fused' or 'triton'.")
+        if self.cholesky not in cholesky.METHODS:
+            raise ValueError(f"InteriorPoint(cholesky={self.cholesky!r}) must be one of {cholesky.METHODS}.")
         _check_compaction(self)
 
 
