@@ -49,6 +49,14 @@ def parse():
                          "`control.controller.default_solver`)")
     ap.add_argument("--cholesky", choices=["xla", "fused", "triton"], default="triton",
                     help="factorization of the level solver (`InteriorPoint(cholesky=...)`; fused, triton: GPU batches)")
+    ap.add_argument("--refine", type=int, default=None,
+                    help="`InteriorPoint(refine=...)`: refinement steps per Newton solve (default: the dtype's)")
+    ap.add_argument("--refine-predictor", type=int, default=None,
+                    help="`InteriorPoint(refine_predictor=...)`: the same for the predictor's solve (default: --refine)")
+    ap.add_argument("--warm-tick", type=float, default=None, metavar="EPS",
+                    help="also time the next control tick: the states moved by EPS (qvel and feed-forward by "
+                         "EPS·N(0,1), joint angles by 0.1·EPS·N(0,1)) solved cold and warm started from this "
+                         "tick's level solutions (`solve_hierarchy(warm_start=...)`)")
     ap.add_argument("--compaction", type=float, default=None,
                     help="`InteriorPoint(compaction=...)`: fraction of lanes below which the unfinished ones "
                          "finish in a smaller batch (0: off; default: the solver's, 0.125)")
@@ -218,6 +226,10 @@ def main():
     dtype = np.float64 if args.dtype == "float64" else np.float32
     robot, tasks, levels = scenario()
     comp = {} if args.compaction is None else {"compaction": args.compaction}
+    if args.refine is not None:
+        comp["refine"] = args.refine
+    if args.refine_predictor is not None:
+        comp["refine_predictor"] = args.refine_predictor
     if dtype == np.float64:
         solver = InteriorPoint(tol=args.tol, max_iter=args.max_iter, cholesky=args.cholesky, **comp)
         pin_tol = max(1e-5, 10 * args.tol)
@@ -242,6 +254,9 @@ def main():
 
     def solve_fn(st):
         return lambda terms, tt, w: solve_hierarchy(st, terms, tt, w, layout=layout)
+
+    def warm_fn(st):
+        return lambda terms, tt, w, ws: solve_hierarchy(st, terms, tt, w, layout=layout, warm_start=ws)
 
     rows = []
     for batch in args.batches:
@@ -271,6 +286,8 @@ def main():
             solved_fraction=float(np.mean(np.all(status == Status.SOLVED, axis=1))),
             fallback_fraction=float(np.mean(np.any(np.asarray(sol.fallback).reshape(-1, stack.n_levels), axis=1))),
         )
+        if args.warm_tick is not None:
+            row.update(warm_tick(args.warm_tick, robot, batch, dtype, stack, f_in, f_solve, warm_fn, sol, args))
         if batch == 1:
             alt = not stack.resolve(dtype).warm_start  # the other level start than the default's
             for label, st in (("alt_start", Stack(levels, solver=solver, pin_tol=pin_tol, warm_start=alt, **regs)),
@@ -320,7 +337,7 @@ def main():
         print(json.dumps(peers))
 
     result = dict(hardware=hw, dtype=args.dtype, tol=args.tol, pin_tol=stack.resolve(dtype).pin_tol, max_iter=args.max_iter,
-                  cholesky=args.cholesky,
+                  cholesky=args.cholesky, refine=args.refine, refine_predictor=args.refine_predictor,
                   warm_start=stack.resolve(dtype).warm_start, batches=rows, peers=peers)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out + ".json", "w") as fh:
@@ -330,12 +347,62 @@ def main():
     print(markdown(result))
 
 
+def _or_default(v):
+    return "default" if v is None else v
+
+
+def next_states(robot, batch, seed, dtype, eps):
+    """`states(...)` one control tick later, roughly: velocities and feed-forward moved by eps·N(0, 1),
+    joint angles by 0.1·eps·N(0, 1); the contact modes kept."""
+    qpos, qvel, active, ff = states(robot, batch, seed, dtype)
+    rng = np.random.default_rng(seed + 1000)
+    qpos = qpos.copy()
+    qpos[:, 7:] += 0.1 * eps * rng.standard_normal(qpos[:, 7:].shape)
+    qvel = qvel + eps * rng.standard_normal(qvel.shape)
+    ff = {k: v + eps * rng.standard_normal(v.shape) for k, v in ff.items()}
+    cast = lambda a: np.asarray(a, dtype)  # noqa: E731
+    return cast(qpos), cast(qvel), cast(active), {k: cast(v) for k, v in ff.items()}
+
+
+def warm_tick(eps, robot, batch, dtype, stack, f_in, f_solve, warm_fn, sol, args) -> dict:
+    """The next tick's cascade (`next_states`), cold and warm started from `sol.levels`: times, iterations,
+    and how far the warm torques are from the cold ones."""
+    import jax
+    import jax.numpy as jnp
+
+    from wbqp_jax.qp.problem import Status
+
+    nxt = next_states(robot, batch, args.seed, dtype, eps)
+    if batch == 1:
+        nxt = jax.tree_util.tree_map(lambda x: jnp.asarray(x[0]), nxt)
+        f_warm = jax.jit(warm_fn(stack))
+    else:
+        nxt = jax.tree_util.tree_map(jnp.asarray, nxt)
+        f_warm = jax.jit(jax.vmap(warm_fn(stack)))
+    _, _, probs = timed(f_in, nxt, 1)
+    _, t_cold, s_cold = timed(f_solve, probs, args.repeats)
+    c_warm, t_warm, s_warm = timed(f_warm, (*probs, sol.levels), args.repeats)
+    K = stack.n_levels
+    out = {}
+    for label, t, s in (("next_cold", t_cold, s_cold), ("next_warm", t_warm, s_warm)):
+        it = np.asarray(s.iterations).reshape(-1, K)
+        out[f"{label}_solve_ms"] = t
+        out[f"{label}_iterations_per_level"] = it.mean(axis=0).round(2).tolist()
+        out[f"{label}_iterations_max_per_level"] = it.max(axis=0).tolist()
+        out[f"{label}_solved_fraction"] = float(np.mean(np.all(np.asarray(s.status).reshape(-1, K) == Status.SOLVED, axis=1)))
+    dtau = np.abs(np.asarray(s_warm.tau) - np.asarray(s_cold.tau)).reshape(batch, -1)
+    out.update(warm_tick_eps=eps, compile_warm_s=c_warm, warm_vs_cold_tau_max=float(dtau.max()),
+               warm_vs_cold_tau_median=float(np.median(dtau.max(axis=1))))
+    return out
+
+
 def markdown(r) -> str:
     hw = r["hardware"]
     lines = [
         f"Hardware: {hw['device']} ({hw['platform']}; CPU {hw['cpu']}, {hw['cores']} cores), jax {hw['jax']}, "
         f"{r['dtype']}, tol {r['tol']}, pin_tol {r['pin_tol']}, max_iter {r.get('max_iter')}, "
-        f"cholesky {r.get('cholesky', 'xla')}",
+        f"cholesky {r.get('cholesky', 'xla')}, refine {_or_default(r.get('refine'))}, "
+        f"refine_predictor {_or_default(r.get('refine_predictor'))}",
         "",
         "| batch | compile solve (s) | compile tick (s) | inputs (ms) | cascade solve (ms) | tick (ms) | µs / lane | iterations / level (mean; max) | all SOLVED | fallback |",
         "|---|---|---|---|---|---|---|---|---|---|",
@@ -347,6 +414,20 @@ def markdown(r) -> str:
             f"{b['iterations_per_level']}; {b.get('iterations_max_per_level')} | {100 * b['solved_fraction']:.1f} % | "
             f"{100 * b['fallback_fraction']:.1f} % |"
         )
+    warm = [b for b in r["batches"] if "next_warm_solve_ms" in b]
+    if warm:
+        lines += ["", f"Next control tick (states moved by eps = {warm[0]['warm_tick_eps']}), cold against warm "
+                  "started from this tick's level solutions (`solve_hierarchy(warm_start=...)`):", "",
+                  "| batch | cold (ms) | warm (ms) | cold iterations / level (mean; max) | warm iterations / level "
+                  "(mean; max) | all SOLVED cold / warm | max abs(tau warm − cold) (median lane) |",
+                  "|---|---|---|---|---|---|---|"]
+        for b in warm:
+            lines.append(
+                f"| {b['batch']} | {b['next_cold_solve_ms']:.2f} | {b['next_warm_solve_ms']:.2f} | "
+                f"{b['next_cold_iterations_per_level']}; {b['next_cold_iterations_max_per_level']} | "
+                f"{b['next_warm_iterations_per_level']}; {b['next_warm_iterations_max_per_level']} | "
+                f"{100 * b['next_cold_solved_fraction']:.1f} / {100 * b['next_warm_solved_fraction']:.1f} % | "
+                f"{b['warm_vs_cold_tau_max']:.1e} ({b['warm_vs_cold_tau_median']:.1e}) |")
     b1 = next((b for b in r["batches"] if b["batch"] == 1), None)
     if b1 is not None:
         lines += [

@@ -45,7 +45,9 @@ def parse():
     ap.add_argument("--solvers", nargs="+", default=["ipm", "ipm_elim", "admm"],
                     help="ours: ipm (InteriorPoint), ipm_normal / ipm_schur (InteriorPoint(kkt=...)), "
                          "ipm_elim (InteriorPoint(eliminate_equalities=True)), "
-                         "ipm_fused / ipm_xla (InteriorPoint(cholesky='fused' / 'xla'), GPU comparisons), admm; ipm_plain / "
+                         "ipm_fused / ipm_xla (InteriorPoint(cholesky='fused' / 'xla'), GPU comparisons), "
+                         "ipm_r0 / ipm_r1 / ipm_r2 (InteriorPoint(refine=K)), ipm_p0 / ipm_p1 (refine_predictor=K), admm; "
+                         "ipm_plain / "
                          "admm_plain: compaction=0 (every lane runs until the slowest stops)")
     ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp", "osqp", "clarabel", "qpax"])
     ap.add_argument("--tol", type=float, default=1e-6)
@@ -103,6 +105,10 @@ def main():
             return InteriorPoint(tol=tol, rtol=rtol, cholesky="fused")
         if name == "ipm_xla":  # cuBLAS' triangular solves (the default before the row-sweep kernel)
             return InteriorPoint(tol=tol, rtol=rtol, cholesky="xla")
+        if name in ("ipm_r0", "ipm_r1", "ipm_r2"):  # refinement steps per Newton solve, forced
+            return InteriorPoint(tol=tol, rtol=rtol, refine=int(name[-1]))
+        if name in ("ipm_p0", "ipm_p1"):  # refinement steps of the predictor's solve only, forced
+            return InteriorPoint(tol=tol, rtol=rtol, refine_predictor=int(name[-1]))
         if name == "ipm_elim":
             return InteriorPoint(tol=tol, rtol=rtol, eliminate_equalities=True)
         if name == "admm":

@@ -10,7 +10,8 @@ import pytest
 
 from _hierarchy_fixtures import humanoid_cascade_inputs, humanoid_cascade_setup, humanoid_cascade_state, reference_solve
 from wbqp_jax.formulation import Layout, Pinning, Regularization, residuals
-from wbqp_jax.hierarchy import Formulation, Stack, level_problem, level_variables, solve_hierarchy, solve_weighted
+from wbqp_jax.hierarchy import (Formulation, Stack, cold_start, level_problem, level_variables, solve_hierarchy,
+                                solve_weighted)
 from wbqp_jax.qp.problem import Status
 from wbqp_jax.qp.solvers import InteriorPoint
 
@@ -265,6 +266,47 @@ def test_warm_started_levels_reach_the_cold_solution(cascade):
     np.testing.assert_allclose(warm.tau, cold.tau, atol=1e-3, rtol=1e-4)
     np.testing.assert_allclose(warm.qdd, cold.qdd, atol=1e-4, rtol=1e-4)
     _check_physical(cascade, terms, warm, LEFT_ONLY)
+
+
+def test_warm_start_across_ticks(cascade):
+    """`solve_hierarchy(warm_start=last.levels)`: the next tick (velocities and targets moved a little)
+    starts every level from the last tick's level solutions. It ends where the cold cascade does; the
+    unpinned level 0 takes fewer iterations (in float64 the lower levels need not: their 1e-5-wide pins
+    move by more than their width between ticks, hierarchy module doc "Work reuse"); a re-solve of the
+    same state needs almost none; `cold_start` marks every level cold, so its iterations are the cold
+    cascade's."""
+    rng = np.random.default_rng(11)
+    active = jnp.asarray(DOUBLE)
+    tick0 = cascade.inputs(cascade.qpos0, cascade.qvel0, active, cascade.offsets)
+    qvel1 = cascade.qvel0 + 0.01 * rng.standard_normal(cascade.qvel0.shape)
+    off1 = {k: v + 0.01 * rng.standard_normal(v.shape) for k, v in cascade.offsets.items()}
+    tick1 = cascade.inputs(cascade.qpos0, qvel1, active, off1)
+    warm_solve = jax.jit(lambda terms, tt, w, ws: solve_hierarchy(cascade.stack, terms, tt, w, warm_start=ws))
+    last = cascade.solve(*tick0)
+    assert last.levels.x.shape[0] == cascade.stack.n_levels
+    assert np.all(np.asarray(last.levels.status) == np.asarray(last.status))
+    cold = cascade.solve(*tick1)
+    warm = warm_solve(*tick1, last.levels)
+    assert np.all(np.asarray(warm.status) == Status.SOLVED), warm.status
+    assert int(warm.iterations[0]) < int(cold.iterations[0]), (warm.iterations, cold.iterations)
+    np.testing.assert_allclose(warm.tau, cold.tau, atol=1e-3, rtol=1e-4)
+    np.testing.assert_allclose(warm.qdd, cold.qdd, atol=1e-4, rtol=1e-4)
+    _check_physical(cascade, tick1[0], warm, DOUBLE)
+    again = warm_solve(*tick1, warm.levels)
+    assert np.all(np.asarray(again.iterations) <= 2), again.iterations
+    marked = warm_solve(*tick1, cold_start(cascade.stack, *tick1))
+    assert np.all(np.asarray(marked.iterations) == np.asarray(cold.iterations)), (marked.iterations, cold.iterations)
+    np.testing.assert_allclose(marked.tau, cold.tau, atol=1e-6, rtol=1e-6)
+
+
+def test_warm_start_across_ticks_is_validated(cascade):
+    terms, tt, w = cascade.problem(DOUBLE)
+    last = cascade.solve(terms, tt, w)
+    with pytest.raises(TypeError, match="levels"):
+        solve_hierarchy(cascade.stack, terms, tt, w, warm_start=last)
+    three = jax.tree_util.tree_map(lambda a: a[:3], last.levels)
+    with pytest.raises(ValueError, match=r"warm_start.x has shape \(3, "):
+        solve_hierarchy(cascade.stack, terms, tt, w, warm_start=three)
 
 
 def test_new_targets_do_not_retrace(cascade):

@@ -82,6 +82,24 @@ def test_non_finite_warm_starts_are_ignored_entrywise():
         np.testing.assert_allclose(warm.x, cold32.x, atol=3e-3)
 
 
+def test_warm_start_marked_numerical_error_starts_cold():
+    """A lane whose warm start has status NUMERICAL_ERROR starts cold (`kkt.warm_usable`): the same
+    iterations as no warm start, while the same point marked SOLVED is used; under vmap each lane
+    decides for itself."""
+    from wbqp_jax.qp import ADMM
+
+    qp, _ = planted(np.random.default_rng(4), 6, 2, 3)
+    for cfg in (InteriorPoint(), ADMM()):
+        cold = jax.jit(lambda p, cfg=cfg: solve_qp(p, cfg))(qp)
+        f = jax.jit(jax.vmap(lambda p, w, cfg=cfg: solve_qp(p, cfg, warm_start=w), in_axes=(None, 0)))
+        status = jnp.asarray([Status.SOLVED, Status.NUMERICAL_ERROR, Status.MAX_ITER], jnp.int32)
+        warm = f(qp, jax.vmap(lambda st: cold.replace(status=st))(status))
+        its = np.asarray(warm.iterations)
+        assert np.all(np.asarray(warm.status) == Status.SOLVED), (cfg, warm.status)
+        assert its[1] == int(cold.iterations) and its[0] == its[2] < its[1], (cfg, its, int(cold.iterations))
+        np.testing.assert_allclose(warm.x[1], cold.x, atol=1e-9)
+
+
 def test_absurd_finite_warm_starts_fall_back_to_the_cold_start():
     """A finite warm start far from any solution (|x|, |y|, |z| from 1e6 to 1e30) kept the iterates at
     a magnitude whose round-off exceeds the tolerance: MAX_ITER (float32 1e15: NUMERICAL_ERROR with

@@ -43,6 +43,14 @@ level is solved; the last level's rows are never pinned and get no pin rows), so
 `lax.scan` (one compiled solver, not K). Each level can be warm started from the previous level's
 primal-dual solution (`Stack.warm_start`, off by default: measured slower on the humanoid, see `Stack.resolve`);
 level 0 has none to start from, so warm starts solve it outside the scan (a second compiled solver).
+Across control ticks the work is reused by `solve_hierarchy(..., warm_start=last.levels)`: level k starts from
+level k's own solution at the last tick (`HierarchySolution.levels`), which is close when the state moved
+little, so it reaches the tolerance in fewer iterations; `cold_start` gives the shape-fixed "nothing to
+start from" for a first tick. Measured on the 4-level humanoid cascade (CPU, 64 states moved by one
+tick's worth, benchmarks/RESULTS.md "Warm start across ticks"): float32 iterations per level 7.7 / 6.4 /
+8.7 / 8.4 cold against 3.6 / 4.2 / 6.6 / 6.8 warm; float64 gains less (pins 1e-5 wide move by more than
+their width between ticks, so the lower levels restart their pinned rows). `WholeBodyController` warm
+starts across ticks by default.
 
 Precision. `Stack`'s `None` defaults (pin band, regularization, the interior point's δ floor) resolve per
 dtype when the stack is solved (`Stack.resolve`): float32 needs a wider band; the regularization is the same.
@@ -252,6 +260,9 @@ class HierarchySolution:
     met (K,): task_error ≤ task_tol.   fallback (K,): the level's solve was rejected (see module doc).
     status, iterations, primal_residual, dual_residual (K,): the level solves' own reports.
     dynamics_residual: ‖H qdd + bias − Sᵀ tau − Σ J_siᵀ F_si‖∞ of the final solution.
+    levels: the K level solves' own `Solution`s (leading K; x in the formulation's variables, duals of
+      the solver's row-scaled level QPs): what `solve_hierarchy(..., warm_start=...)` starts the next
+      control tick's levels from. `solve_weighted` gives its one QP's solution (leading 1).
     """
 
     tau: jax.Array
@@ -268,6 +279,7 @@ class HierarchySolution:
     primal_residual: jax.Array
     dual_residual: jax.Array
     dynamics_residual: jax.Array
+    levels: Solution
 
     @property
     def ok(self) -> jax.Array:
@@ -443,6 +455,7 @@ def solve_hierarchy(
     tasks: Any,
     weights: Mapping[str, Any] | None = None,
     layout: Layout | None = None,
+    warm_start: Solution | None = None,
 ) -> HierarchySolution:
     """Solve the strict-priority stack for one robot state (jit / vmap / grad friendly).
 
@@ -454,6 +467,12 @@ def solve_hierarchy(
       weights: optional mapping task name → row weight (scalar or (m,), traced, ≥ 0) inside its level;
         weight 0 removes a row and releases its pin (e.g. the contact task of a support in flight).
       layout: the static `Layout`; default `Layout.from_terms(terms)` (from `terms.actuated_dofs`).
+      warm_start: `HierarchySolution.levels` of an earlier solve of the same stack and robot (the last
+        control tick): level k starts from level k's solution there, so a tick close to the last one
+        takes fewer iterations (module doc, "Work reuse"). A level whose entry has status
+        `NUMERICAL_ERROR` starts cold (`cold_start` marks every level so, for a first tick). The answer
+        does not depend on it beyond the solver's tolerance; it receives no derivative. `None`: every
+        level cold (or from the level above, `Stack.warm_start`).
 
     Returns:
       `HierarchySolution`. Differentiable in forward and reverse mode (`jax.jvp`/`jacfwd`, `jax.grad`/
@@ -467,9 +486,10 @@ def solve_hierarchy(
     build, level_rows, reg_arr = p.build, p.level_rows, p.reg_arr
 
     def level(carry: _Carry, inputs, warm: bool):
-        rows, reg_w, bad = inputs
+        rows, reg_w, bad, last = inputs
         qp = build(rows, carry.pinned, carry.b_star, reg_w)
-        sol = solve_qp(qp, solver=stack.solver, warm_start=carry.sol if warm else None, diff=stack.diff)
+        start = _to_solver(last, D) if last is not None else (carry.sol if warm else None)
+        sol = solve_qp(qp, solver=stack.solver, warm_start=start, diff=stack.diff)
         sol = sol.replace(status=jnp.where(bad, jnp.int32(Status.NUMERICAL_ERROR), sol.status))
         ok = _accept(sol, stack.pin_tol) & ~bad
         # A rejected level keeps the previous solution (x and duals) and pins nothing new. The carried
@@ -487,6 +507,7 @@ def solve_hierarchy(
             fallback=~ok,
             task_error=task_error,
             b_star=jnp.where(rows > 0, achieved, 0.0),
+            levels=_from_solver(sol, D),
         )
         carry = _Carry(sol=kept, b_star=jnp.where(new_rows, achieved, carry.b_star), pinned=carry.pinned | new_rows)
         return carry, out
@@ -498,8 +519,10 @@ def solve_hierarchy(
         b_star=jnp.zeros((M,), dtype),
         pinned=jnp.zeros((M,), bool),
     )
-    xs = (level_rows, reg_arr, p.level_bad)
-    if stack.warm_start and K > 1:
+    if warm_start is not None:
+        _check_levels(warm_start, K, qp0)
+    xs = (level_rows, reg_arr, p.level_bad, warm_start)
+    if stack.warm_start and K > 1 and warm_start is None:
         # Level 0 has no solution to start from: solved cold outside the scan, levels 1.. warm in it
         # (two compiled solvers).
         carry, out0 = level(carry, jax.tree_util.tree_map(lambda a: a[0], xs), warm=False)
@@ -510,6 +533,60 @@ def solve_hierarchy(
         # Every level cold: one scan over all K, so one compiled solver (half the compile time).
         carry, outs = jax.lax.scan(lambda c, x: level(c, x, warm=False), carry, xs)
     return _finish(stack, layout, terms, rterms, D * carry.sol.x, J, p.row_level, p.sizes, outs)
+
+
+def cold_start(
+    stack: Stack,
+    terms: Any,
+    tasks: Any,
+    weights: Mapping[str, Any] | None = None,
+    layout: Layout | None = None,
+) -> Solution:
+    """A `warm_start` for `solve_hierarchy` that starts every level cold: the shape of
+    `HierarchySolution.levels`, every status `NUMERICAL_ERROR`, zeros elsewhere.
+
+    For a carry that must have its shape before the first solve (a controller's state, an RL env's
+    reset). Only shapes are traced (`jax.eval_shape`), nothing is computed.
+    """
+    def first_qp(terms, tasks, weights):
+        p = _prepare(stack, terms, tasks, weights, layout)
+        M = p.J.shape[0]
+        return p.build(p.level_rows[0], jnp.zeros((M,), bool), jnp.zeros((M,), p.dtype), p.reg_arr[0])
+
+    qp = jax.eval_shape(first_qp, terms, tasks, weights)
+    dtype = qp.q.dtype
+    n, m_eq, m_in = qp.q.shape[0], 0 if qp.A is None else qp.A.shape[0], 0 if qp.C is None else qp.C.shape[0]
+    K = stack.n_levels
+    zeros = lambda *shape: jnp.zeros((K, *shape), dtype)  # noqa: E731
+    return Solution(x=zeros(n), y=zeros(m_eq), z=zeros(m_in), z_box=zeros(n),
+                    status=jnp.full((K,), Status.NUMERICAL_ERROR, jnp.int32), iterations=jnp.zeros((K,), jnp.int32),
+                    primal_residual=zeros(), dual_residual=zeros(), gap=zeros())
+
+
+def _check_levels(ws: Any, K: int, qp) -> None:
+    if not isinstance(ws, Solution):
+        raise TypeError("solve_hierarchy(warm_start=...) takes the `levels` of an earlier HierarchySolution "
+                        f"(or `cold_start(...)`), got {type(ws).__name__}.")
+    m_eq = 0 if qp.A is None else qp.A.shape[0]
+    m_in = 0 if qp.C is None else qp.C.shape[0]
+    expect = {"x": (K, qp.q.shape[0]), "y": (K, m_eq), "z": (K, m_in), "z_box": (K, qp.q.shape[0]), "status": (K,)}
+    for name, shape in expect.items():
+        got = tuple(jnp.shape(getattr(ws, name)))
+        if got != shape:
+            raise ValueError(f"solve_hierarchy: warm_start.{name} has shape {got}, this stack's levels need "
+                             f"{shape}: pass the `levels` of a solve of the same stack, robot and tasks "
+                             "(or `cold_start(...)`).")
+
+
+def _to_solver(sol: Solution, D: jax.Array) -> Solution:
+    """A level solution in the formulation's variables x → the solver's x̃ = x / D (z̃_box = D z_box)."""
+    return sol.replace(x=sol.x / D, z_box=sol.z_box * D)
+
+
+def _from_solver(sol: Solution, D: jax.Array) -> Solution:
+    """Inverse of `_to_solver`: D changes with the state (the supported weight), so a warm start for the
+    next tick is kept in the formulation's own units."""
+    return sol.replace(x=D * sol.x, z_box=sol.z_box / D)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -696,6 +773,7 @@ def _finish(stack, layout, terms, rterms, x, J, row_level, sizes, outs) -> Hiera
         primal_residual=outs["primal_residual"],
         dual_residual=outs["dual_residual"],
         dynamics_residual=jnp.where(finite, dyn_res, jnp.inf),
+        levels=outs["levels"],
     )
 
 
@@ -741,5 +819,6 @@ def solve_weighted(
         fallback=rep(~ok),
         task_error=task_error,
         b_star=level_rows * achieved[None, :],
+        levels=jax.tree_util.tree_map(lambda a: a[None], _from_solver(sol, p.D)),
     )
     return _finish(stack, layout, terms, rterms, x, J, row_level, sizes, outs)

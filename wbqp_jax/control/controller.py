@@ -47,6 +47,14 @@ acceleration, or damped to rest with `Gains.contact_kd`); others have λ ≤ 0 a
 with `sense_contact` switch themselves on when the sole reaches the ground (`contact_height`) or
 the simulator reports a foot normal force above `contact_force` (a foot force sensor).
 
+Warm starts (`create(..., warm_start=True)`, the default): each tick's level solves start from the last
+tick's level solutions, carried in `ControllerState.levels` (`solve_hierarchy(warm_start=...)`; `init`
+marks every level cold, so the first tick and every reset start cold). The torques agree with cold
+starts to the solver's tolerance; in the closed-loop push test (8 pushed robots × 100 ticks, CPU,
+benchmarks/RESULTS.md "Warm start across ticks") iterations per tick fell from 25.1 to 19.5 in float32
+and 27.7 to 24.3 in float64, the batched simulation took 24 % / 32 % less time, with the same survival
+and no QP failure either way.
+
 QP failure: a tick whose hierarchy reports a fallback at any level, or a non-finite torque, counts as
 a failure; on a non-finite torque the previous tick's torque is held (it is always finite).
 """
@@ -64,7 +72,8 @@ from mujoco import mjx
 from wbqp_jax import dynamics as dyn
 from wbqp_jax._pytree import pytree_dataclass
 from wbqp_jax.formulation import Regularization
-from wbqp_jax.hierarchy import HierarchySolution, Stack, solve_hierarchy
+from wbqp_jax.hierarchy import HierarchySolution, Stack, cold_start, solve_hierarchy
+from wbqp_jax.qp.problem import Solution
 from wbqp_jax.qp.solvers import InteriorPoint
 from wbqp_jax.control.sim import support_forces
 from wbqp_jax.robots import Robot
@@ -167,9 +176,12 @@ class Targets:
 
 @pytree_dataclass
 class ControllerState:
-    """Carried between ticks: the last finite torque (held if a tick's torque is not finite)."""
+    """Carried between ticks: the last finite torque (held if a tick's torque is not finite) and the last
+    tick's level solutions (`HierarchySolution.levels`: the warm start of `WholeBodyController.warm_start`;
+    `init` marks every level cold)."""
 
     tau: jax.Array
+    levels: Solution
 
 
 @pytree_dataclass
@@ -237,6 +249,8 @@ class WholeBodyController:
     balance: Balance | None = None
     omega: float = 1.0  # √(g / z_c) of the standing pose (Balance)
     momentum: AngularMomentumTask | None = None
+    # start each tick's level solves from the last tick's (`solve_hierarchy(warm_start=...)`)
+    warm_start: bool = True
 
     def __post_init__(self) -> None:
         if self.feet_point is None:
@@ -252,12 +266,14 @@ class WholeBodyController:
     def create(robot: Robot, *, gains: Gains | None = None, solver=None, torso_body: str = "torso",
                pelvis_body: str | None = None, q_stand: np.ndarray | None = None, pin_tol: float | None = None,
                levels: tuple[tuple[str, ...], ...] | None = None,
-               balance: Balance | None = None, momentum: bool = False) -> "WholeBodyController":
+               balance: Balance | None = None, momentum: bool = False,
+               warm_start: bool = True) -> "WholeBodyController":
         """The default stack (module docstring) on `robot`. `levels` may regroup the task names;
         `balance` switches on capture-point feedback of the horizontal COM rows (`Balance`);
         `momentum` adds the centroidal angular-momentum task `angular_momentum` (to the COM level
         unless `levels` places it). `solver=None` takes `default_solver` for the precision of
-        `robot.m` (float64 or float32)."""
+        `robot.m` (float64 or float32). `warm_start` starts each tick's level solves from the last
+        tick's solutions (module docstring, "Warm starts")."""
         if robot.N_S > len(FOOT_NAMES):
             raise ValueError(f"at most {len(FOOT_NAMES)} supports are supported, robot has {robot.N_S}")
         feet = _foot_tasks(robot)
@@ -294,7 +310,8 @@ class WholeBodyController:
                                    feet_stand_z=geo.feet[:, 2].copy(),
                                    balance=balance,
                                    omega=float(np.sqrt(GRAVITY / z_c)),
-                                   momentum=AngularMomentumTask(name="angular_momentum") if momentum else None)
+                                   momentum=AngularMomentumTask(name="angular_momentum") if momentum else None,
+                                   warm_start=warm_start)
 
     @property
     def task_names(self) -> tuple[str, ...]:
@@ -309,7 +326,10 @@ class WholeBodyController:
         return out
 
     def init(self, d: mjx.Data) -> ControllerState:
-        return ControllerState(tau=jnp.zeros(self.robot.nu, d.qpos.dtype))
+        # the shapes of the tick's problem, traced abstractly (nothing is computed)
+        terms, tasks, weights, _ = jax.eval_shape(lambda d: tick_problem(self, d, self.hold_targets(d)), d)
+        return ControllerState(tau=jnp.zeros(self.robot.nu, d.qpos.dtype),
+                               levels=cold_start(self.stack, terms, tasks, weights))
 
     def hold_targets(self, d: mjx.Data) -> Targets:
         """Stand still where the robot is: COM and feet held at their current values, pelvis and torso
@@ -466,6 +486,20 @@ def controller_step(ctrl: WholeBodyController, state: ControllerState, d: mjx.Da
     `d` may come straight from `mjx.step` (its kinematics are recomputed here). Pure, jittable,
     vmappable over any leading batch of `state, d, targets`.
     """
+    terms, tasks, weights, active = tick_problem(ctrl, d, targets)
+    warm = state.levels if ctrl.warm_start else None
+    sol: HierarchySolution = solve_hierarchy(ctrl.stack, terms, tasks, weights, warm_start=warm)
+    finite = jnp.all(jnp.isfinite(sol.tau))
+    tau = jnp.where(finite, sol.tau, state.tau)
+    failed = jnp.any(sol.fallback) | ~finite
+    info = StepInfo(qp_failed=failed, fallback=sol.fallback, status=sol.status, task_error=sol.task_error,
+                    iterations=sol.iterations, active=active, dynamics_residual=sol.dynamics_residual,
+                    F_s=sol.F_s, qdd=sol.qdd)
+    return ControllerState(tau=tau, levels=sol.levels), tau, info
+
+
+def tick_problem(ctrl: WholeBodyController, d: mjx.Data, targets: Targets):
+    """The hierarchy's inputs of one tick: `(terms, tasks, weights, active)` for `solve_hierarchy`."""
     robot, m = ctrl.robot, ctrl.robot.m
     d = dyn.forward_terms(m, d)
     active = _sensed_contact(ctrl, d, targets)
@@ -490,14 +524,7 @@ def controller_step(ctrl: WholeBodyController, state: ControllerState, d: mjx.Da
         tasks[ctrl.momentum.name] = ctrl.momentum.evaluate(robot, m, d, targets.momentum)
         weights[ctrl.momentum.name] = targets.momentum_weight
     tasks = {n: TaskTerms(J=t.J, b=t.b + targets.delta_b[n]) for n, t in tasks.items()}
-    sol: HierarchySolution = solve_hierarchy(ctrl.stack, terms, tasks, weights)
-    finite = jnp.all(jnp.isfinite(sol.tau))
-    tau = jnp.where(finite, sol.tau, state.tau)
-    failed = jnp.any(sol.fallback) | ~finite
-    info = StepInfo(qp_failed=failed, fallback=sol.fallback, status=sol.status, task_error=sol.task_error,
-                    iterations=sol.iterations, active=active, dynamics_residual=sol.dynamics_residual,
-                    F_s=sol.F_s, qdd=sol.qdd)
-    return ControllerState(tau=tau), tau, info
+    return terms, tasks, weights, active
 
 
 def reference_policy(ctrl: WholeBodyController):

@@ -143,15 +143,17 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
     if warm is None:
         x0 = jnp.zeros(n, dtype)
         y0 = jnp.zeros(me + mi + n, dtype)
+        keep = False
     else:
         xw, yw, zw, zbw = kkt.warm_point(warm, dtype)
-        # an absurd warm point (kkt.warm_plausible) is dropped for the cold start x = y = 0
-        keep = kkt.warm_plausible(d, kkt.residuals(d, xw, yw, zw, zbw))
+        # an absurd warm point (kkt.warm_plausible), or one marked unusable (kkt.warm_usable), is dropped
+        # for the cold start x = y = 0
+        keep = kkt.warm_usable(warm) & kkt.warm_plausible(d, kkt.residuals(d, xw, yw, zw, zbw))
         x0 = jnp.where(keep, xw / sc.D, 0.0)
         y0 = jnp.where(keep, jnp.concatenate(kkt.scale_duals(sc, yw, zw, zbw)), 0.0)
     z0 = jnp.clip(At(x0), lo, hi)
     r0 = kkt.residuals(d, *unscale(x0, y0))
-    conv0 = kkt.converged(r0, tol, rtol) & (warm is not None)
+    conv0 = kkt.converged(r0, tol, rtol) & keep  # a warm point may already be a solution
     state = ADMMState(
         x=x0, z=z0, y=y0, rho=jnp.asarray(cfg.rho, dtype), k=jnp.zeros((), jnp.int32),
         status=jnp.select([~ok_inputs, crossed, conv0],

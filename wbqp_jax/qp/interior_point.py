@@ -83,6 +83,7 @@ class _Params:
     delta_stall: float = static_field()  # lowest δ floor when the primal residual stalls (= delta_min: off)
     boost: float = static_field()     # relative diagonal boost of the factor (float32 pivots)
     refine: int = static_field()      # refinement steps of each Newton solve against the unboosted matrix
+    refine_predictor: int = static_field()  # the same for the predictor's (affine) solve
     floor: float = static_field()     # floor on slacks and duals
     eps_inf: float = static_field()
     schur: bool = static_field()      # factor the equality block by its Schur complement
@@ -156,13 +157,15 @@ def _params(cfg: InteriorPoint, dtype) -> _Params:
     # float32's normal form holds AᵀA/δ (δ ≥ 1e-3) next to P: a cost scaled below P's size loses
     # P's small directions there (every full WBC level of tests/test_qp_float32.py at MAX_ITER)
     cost_ratio = 100.0 if is64 else (10.0 if schur else math.inf)
+    refine = cfg.refine if cfg.refine is not None else (0 if is64 else 2)
     return _Params(
         tol=tol, rtol=rtol,
         rho_min=cfg.rho_min if cfg.rho_min is not None else (1e-8 if is64 else 1e-6),
         delta_min=delta_min,
         delta_stall=min(DELTA_STALL_F64, delta_min) if is64 else delta_min,
         boost=0.0 if is64 else FLOAT32_BOOST,
-        refine=cfg.refine if cfg.refine is not None else (0 if is64 else 2),
+        refine=refine,
+        refine_predictor=cfg.refine_predictor if cfg.refine_predictor is not None else refine,
         floor=1e-30 if is64 else 1e-18,
         eps_inf=cfg.infeasibility_tol if is64 else max(cfg.infeasibility_tol, 1e-4),
         schur=schur,
@@ -465,11 +468,11 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         Ydy = mm(Y, dy)
         return kkt.chol_backward(L, t - ((1.0 - gamma * delta) * Ydy if aug else Ydy)), dy
 
-    def direction(F, st, r_d, r_eq, r_c, w, r_sz):
+    def direction(F, st, r_d, r_eq, r_c, w, r_sz, refine):
         z_safe = jnp.where(mask > 0, st.z, 1.0)
         g = w * (-r_c + r_sz / z_safe)
         gl, gu, glb, gub = kkt.split(g, mi_it, n)
-        if F[2] is None and prm.refine == 0:
+        if F[2] is None and refine == 0:
             # normal form, unrefined: Jᵀg + Aᵀ(−r_eq)/δ in one product, then A dx and C dx in one
             dx = kkt.chol_solve(F[0], -r_d + GT_apply(-r_eq / st.delta, gl - gu) + glb - gub)
             Gdx = mm(G, dx)
@@ -480,7 +483,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
             dx, dy = kkt_solve(F, st.delta, f1, -r_eq)
             # Refinement against the unboosted two-block system (both block equations, so that
             # the error of dy, which the normal form recovers as (A dx + r_eq)/δ, is corrected too).
-            for _ in range(prm.refine):
+            for _ in range(refine):
                 e1 = f1 - Kp_apply(dx, st.rho, w) - mm(d.A.T, dy)
                 e2 = -r_eq - mm(d.A, dx) + st.delta * dy
                 ex, ey = kkt_solve(F, st.delta, e1, e2)
@@ -524,7 +527,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         xw, yw, zc, zb = kkt.warm_point(warm, dtype)
         r_warm = kkt.residuals(d0, xw, yw, zc, zb)
         # A warm point that already meets the tolerance is returned as is (0 iterations).
-        raw_ok = kkt.converged(r_warm, tol, rtol)
+        raw_ok = kkt.converged(r_warm, tol, rtol) & kkt.warm_usable(warm)
         zg0 = kkt.group_duals(d0, zc, zb)
         if elim:
             # w of x_w: the free (non-pivot) coordinates; duals regrouped for the [C; I] rows
@@ -544,10 +547,11 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
                      mask * jnp.maximum(zg, jnp.where(raw_ok, 0.0, margin)),
                      jnp.maximum(jnp.asarray(prm.rho_min, dtype), rho_c * 1e-2),
                      jnp.maximum(jnp.asarray(prm.delta_min, dtype), delta_c * 1e-2))
-        # An absurd warm point (kkt.warm_plausible) is dropped for the cold start; under vmap both
+        # An absurd warm point (kkt.warm_plausible), or one marked unusable (kkt.warm_usable), is dropped
+        # for the cold start; under vmap both
         # branches run, so warm-started lanes pay the cold start's one factorization.
         x0, y0, s0, z0, rho0, delta0 = jax.lax.cond(
-            raw_ok | kkt.warm_plausible(d0, r_warm), lambda: warm_init, cold_start)
+            kkt.warm_usable(warm) & (raw_ok | kkt.warm_plausible(d0, r_warm)), lambda: warm_init, cold_start)
 
     pr0 = prods(x0, y0, z0)
     r0 = contract(x0, y0, z0, pr0)
@@ -578,13 +582,13 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
 
         # Mehrotra predictor (affine scaling, σ = 0) ...
         sz = mask * st.s * st.z
-        dxa, dya, dsa, dza = direction(F, st, r_d, r_eq, r_c, w, -sz)
+        dxa, dya, dsa, dza = direction(F, st, r_d, r_eq, r_c, w, -sz, prm.refine_predictor)
         alpha_a = _max_step(sz_cur, jnp.concatenate([dsa, dza]))
         mu_a = _mean_compl(st.s + alpha_a * dsa, st.z + alpha_a * dza, mask, n_bounds)
         sigma = jnp.clip((mu_a / jnp.maximum(mu, floor)) ** 3, 0.0, 1.0)
         # ... and corrector, reusing the factor.
         r_sz = mask * (sigma * mu - st.s * st.z - dsa * dza)
-        dx, dy, ds, dz = direction(F, st, r_d, r_eq, r_c, w, r_sz)
+        dx, dy, ds, dz = direction(F, st, r_d, r_eq, r_c, w, r_sz, prm.refine)
         # fraction to the boundary τ = max(0.99, 1 − μ) (LIPSOL): the fixed 0.99 caps every
         # residual's reduction at 100× per step, which dominated warm starts and the last steps
         tau = jnp.maximum(0.99, 1.0 - mu)

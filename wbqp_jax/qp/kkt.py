@@ -298,6 +298,16 @@ def warm_point(ws: Solution, dtype):
     return clean(ws.x), clean(ws.y), clean(ws.z), clean(ws.z_box)
 
 
+def warm_usable(ws: Solution):
+    """Whether a warm start may be used at all: a lane whose `status` is `NUMERICAL_ERROR` starts cold.
+
+    The point of a failed solve is no start, and the same mark says "nothing to start from" where a
+    warm start must have a fixed shape although there is no previous solve (the first control tick of a
+    controller that warm starts across ticks, `wbqp_jax.hierarchy.cold_start`).
+    """
+    return jnp.asarray(ws.status) != Status.NUMERICAL_ERROR
+
+
 def warm_plausible(d: Dense, r_warm: Residuals):
     """Whether a warm point (residuals `r_warm`) is worth starting from: its primal and dual residuals
     at most 1/√eps times those of x = y = z = 0 (or the tolerance scale 1).

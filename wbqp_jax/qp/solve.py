@@ -27,7 +27,9 @@ def solve_qp(
       solver: `InteriorPoint()` (default) or `ADMM()`; static settings, never traced.
       warm_start: a previous `Solution` of a problem of the same shape (x, y, z, z_box are used;
         non-finite entries count as 0, and a point whose primal or dual residual exceeds 1/√eps times
-        that of x = y = z = 0 is ignored for the cold start, `kkt.warm_plausible`).
+        that of x = y = z = 0 is ignored for the cold start, `kkt.warm_plausible`). A lane whose
+        `warm_start.status` is `NUMERICAL_ERROR` starts cold: a failed solve's point is no start, and
+        the same mark stands for "nothing to start from" in a batch (`kkt.warm_usable`).
       diff: how derivatives are taken (both modes): `Implicit()` (exact, default) or `Relaxed(mu)`.
 
     Returns:

@@ -78,6 +78,11 @@ class InteriorPoint:
         singular tasks), and it converges only linearly along rows whose curvature is ~δ.
       refine: iterative-refinement steps per Newton solve (None → 0 in float64, 2 in float32, where
         the factor also gets a 1e-6 relative diagonal boost that refinement removes).
+      refine_predictor: the same for the predictor's (affine-scaling) solve only; None → `refine`. The
+        predictor only sets the centring σ and the second-order term, so it tolerates a rougher solve:
+        on 512 WBC levels of either form in float32 0 left every iteration count unchanged (CPU), while
+        on the 4-level cascade it cost level 0 a few iterations (7.7 → 8.0 mean, 128 states;
+        benchmarks/RESULTS.md "Refinement steps"), hence not the default.
       infeasibility_tol: relative tolerance of the primal/dual infeasibility certificates. A certificate
         must also rule out solutions up to `kkt.CERT_RADIUS` (10) times the iterate's size, so the huge
         duals of a feasible problem with thin bands are not taken for infeasibility.
@@ -153,6 +158,7 @@ class InteriorPoint:
     rho_min: float | None = None
     delta_min: float | None = None
     refine: int | None = None
+    refine_predictor: int | None = None
     infeasibility_tol: float = 1e-6
     scaling: bool = True
     cost_ratio: float | None = None
@@ -168,7 +174,7 @@ class InteriorPoint:
         if self.augment is not None and not (math.isfinite(self.augment) and self.augment >= 0):
             raise ValueError(f"InteriorPoint(augment={self.augment!r}) must be a finite number >= 0 "
                              "(0: no augmentation) or None (the default, 1).")
-        _check_optional_positive(self, "tol", "rtol", "rho_min", "delta_min", "refine")
+        _check_optional_positive(self, "tol", "rtol", "rho_min", "delta_min", "refine", "refine_predictor")
         if self.cost_ratio is not None and not self.cost_ratio > 0:
             raise ValueError(f"InteriorPoint(cost_ratio={self.cost_ratio!r}) must be > 0 (math.inf: no "
                              "scaling from q) or None (dtype default).")
