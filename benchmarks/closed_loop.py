@@ -3,6 +3,7 @@
     python benchmarks/closed_loop.py rate  [--behaviour sway] [--rates 2 5 10] [--push 20] [--out rate.json]
     python benchmarks/closed_loop.py batch [--batch-sizes 1 8 64] [--seconds 0.5] [--float32] [--out batch.json]
     python benchmarks/closed_loop.py jump  [--apex 0.18 0.2] [--controllers jump default] [--out jump.json]
+    python benchmarks/closed_loop.py warm  [--batch 8] [--push 20] [--seconds 1] [--float32] [--out warm.json]
 
 `rate`: one behaviour under different control periods (`control_every` physics steps of 2 ms with the
 torque held); reports COM tracking error, survival and wall time per simulated second; with `--push J`
@@ -14,6 +15,8 @@ physics steps per second, for the QP controller and the joint-PD baseline (the p
 controller with the angular-momentum task, `behaviours.jump_controller`; `default`: without it);
 reports take-off, flight time, apex (COM and pelvis), base tilt at take-off / in flight / after
 touch-down, time survived after touch-down, QP failure rate and torque-limit violation.
+`warm`: the push-recovery batch with the controller's warm start across ticks off and on
+(`WholeBodyController.warm_start`): iterations per tick, cap hits, QP failures, survival, steady time.
 Runs unchanged on a GPU (`JAX_PLATFORMS=cuda`); the device is printed and stored.
 """
 
@@ -156,6 +159,57 @@ def jump_study(args) -> dict:
             "rows": rows}
 
 
+def warm_study(args) -> dict:
+    """The push-recovery batch with the controller's warm start across ticks off and on
+    (`WholeBodyController.warm_start`): iterations per tick (the mean lane, and the slowest lane per level
+    summed, which is what a vmapped batch pays), cap hits, QP failures, survival, steady time, and how far
+    the commanded torques move."""
+    import dataclasses
+
+    import numpy as np
+
+    from wbqp_jax.control import references as R
+    from wbqp_jax.control.behaviours import default_controller, push_grid
+    from wbqp_jax.control.controller import reference_policy
+    from wbqp_jax.control.sim import initial_data, simulate
+    from wbqp_jax.robots import load_humanoid
+
+    robot = load_humanoid()
+    ref = R.standing(R.standing_geometry(robot), args.seconds, robot.dt * args.control_every)
+    d0 = initial_data(robot)
+    pushes, _ = push_grid([args.push], np.linspace(0, 360, args.batch, endpoint=False), t_start=0.1)
+    rows, taus = [], {}
+    for warm in (False, True):
+        ctrl = dataclasses.replace(default_controller(robot), warm_start=warm)
+        policy, ps0 = reference_policy(ctrl), ctrl.init(d0)
+        fn = jax.jit(jax.vmap(lambda p: simulate(robot, d0, policy, ps0, ref, n_ticks=ref.n_ticks,
+                                                 control_every=args.control_every, push=p)))
+        t0 = time.time()
+        jax.block_until_ready(fn(pushes))
+        compile_s = time.time() - t0
+        times = []
+        for _ in range(args.repeats):
+            t0 = time.time()
+            out = jax.block_until_ready(fn(pushes))
+            times.append(time.time() - t0)
+        _, _, log, info = out
+        it = np.asarray(info.iterations)  # (batch, ticks, K)
+        taus[warm] = np.asarray(log.tau_cmd)
+        row = {"warm_start": warm, "batch": args.batch, "ticks": ref.n_ticks, "compile_plus_first_s": compile_s,
+               "steady_s": float(np.median(times)), "iterations_per_tick_mean_lane": float(it.sum(-1).mean()),
+               "iterations_per_tick_slowest_lanes": float(it.max(0).sum(-1).mean()),
+               "iterations_per_level": it.mean((0, 1)).round(2).tolist(),
+               "at_cap": float(np.mean(it >= ctrl.stack.solver.max_iter)),
+               "qp_failure_rate": float(np.mean(np.asarray(info.qp_failed))),
+               "final_pelvis_height_min": float(np.asarray(log.qpos)[:, -1, 2].min())}
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    dtau = np.abs(taus[True] - taus[False])
+    return {"study": "warm", "push": args.push, "seconds": args.seconds, "control_every": args.control_every,
+            "dtype": "float32" if args.float32 else "float64", "device": _device(), "rows": rows,
+            "tau_difference_median": float(np.median(dtau)), "tau_difference_max": float(dtau.max())}
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="study", required=True)
@@ -174,12 +228,18 @@ def main(argv=None):
     j.add_argument("--controllers", nargs="+", choices=("jump", "default"), default=["jump"])
     j.add_argument("--control-every", type=int, default=5)
     j.add_argument("--batch", type=int, default=1)
-    for sp in (r, b, j):
+    w = sub.add_parser("warm")
+    w.add_argument("--batch", type=int, default=8, help="pushed robots (directions evenly spread)")
+    w.add_argument("--push", type=float, default=20.0, help="push impulse, N·s")
+    w.add_argument("--seconds", type=float, default=1.0)
+    w.add_argument("--control-every", type=int, default=5)
+    w.add_argument("--repeats", type=int, default=1)
+    for sp in (r, b, j, w):
         sp.add_argument("--float32", action="store_true")
         sp.add_argument("--out", default=None, help="JSON output file")
     args = p.parse_args(argv)
     _setup(args.float32)
-    res = {"rate": rate_study, "batch": batch_study, "jump": jump_study}[args.study](args)
+    res = {"rate": rate_study, "batch": batch_study, "jump": jump_study, "warm": warm_study}[args.study](args)
     if args.out:
         with open(args.out, "w") as f:
             json.dump(res, f, indent=2)
