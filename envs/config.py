@@ -162,6 +162,13 @@ class QPActionConfig:
     where they matter, instead of tripping a quietly standing robot (measured: with no gate, noise of
     σ = 0.22 kept ≈ 40 % of 128 envs in a swing and felled them without any push)."""
 
+    warm_start: bool = False
+    """Start each step's level solves from the last step's (`WholeBodyController.warm_start`, on by default
+    for scripted control). Off here: a policy's targets jump from step to step while it explores, and the last
+    step's solution is then a worse start than the cold one (CPU, 64 envs, random actions: 172 against 154 ms
+    per batched step; under random target offsets 34.9 against 25.0 iterations per tick; benchmarks/RESULTS.md
+    "Warm start across control ticks"). Turn it on for a trained, smooth policy."""
+
     def __post_init__(self) -> None:
         if self.stepping and not (self.step_time > 0 and self.step_height >= 0 and self.step_max > 0
                                   and self.step_land_scale >= 0 and self.step_gate >= 0

@@ -33,6 +33,8 @@ controller's own verdict (a fallback at any level, or a non-finite torque — th
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -67,7 +69,7 @@ class QPLayer:
     def __init__(self, robot: EnvRobot, config: QPActionConfig, task: Task = Task.BALANCE):
         self.config = config
         self.task = task
-        self.ctrl = default_controller(robot.robot)
+        self.ctrl = dataclasses.replace(default_controller(robot.robot), warm_start=config.warm_start)
         self.geo = standing_geometry(robot.robot, robot.q_nominal)
         self.ref0 = standing(self.geo, robot.dt, robot.dt).at(0)
         dims = self.ctrl.task_dims()

@@ -206,3 +206,39 @@ def test_controller_keeps_float64_regularization_in_float32():
         assert (r.reg, r.reg_final) == (CONTROLLER_REG, CONTROLLER_REG_FINAL)
         assert r.reg.tau == 1e-5 and r.reg_final.tau == 1e-4
     assert stack.resolve(np.float32).pin_tol == 1e-2  # the float32 pin band is still Stack's
+
+
+def test_controller_warm_starts_across_ticks():
+    """`ControllerState.levels` carries each tick's level solutions into the next. `init` marks them cold
+    with exactly the types a tick returns (a carry whose types change after the first tick recompiles
+    every jitted loop over ticks: it did, once per call, in the RL env's scan of steps). A second tick
+    at the same state starts warm and needs almost no iterations, to the same torques; with
+    `warm_start=False` every tick starts cold."""
+    import dataclasses
+
+    import jax
+
+    from wbqp_jax.control.behaviours import default_controller
+    from wbqp_jax.control.controller import controller_step
+    from wbqp_jax.control.sim import initial_data
+    from wbqp_jax.qp.problem import Status
+
+    robot = humanoid()
+    d = initial_data(robot)
+    avals = lambda t: jax.tree_util.tree_map(lambda a: jax.typeof(a), t)  # noqa: E731
+    for warm in (True, False):
+        ctrl = dataclasses.replace(default_controller(robot), warm_start=warm)
+        assert ctrl.warm_start is warm
+        step = jax.jit(lambda st, d, ctrl=ctrl: controller_step(ctrl, st, d, ctrl.hold_targets(d)))
+        st0 = ctrl.init(d)
+        assert np.all(np.asarray(st0.levels.status) == Status.NUMERICAL_ERROR)
+        st1, tau1, info1 = step(st0, d)
+        assert avals(st1) == avals(st0)
+        assert np.all(np.asarray(st1.levels.status) == np.asarray(info1.status))
+        st2, tau2, info2 = step(st1, d)
+        assert np.all(np.asarray(info2.status) == Status.SOLVED), info2.status
+        np.testing.assert_allclose(tau2, tau1, atol=1e-3, rtol=1e-4)
+        if warm:
+            assert np.all(np.asarray(info2.iterations) <= 2), info2.iterations
+        else:
+            assert np.array_equal(np.asarray(info2.iterations), np.asarray(info1.iterations))

@@ -559,7 +559,9 @@ def cold_start(
     K = stack.n_levels
     zeros = lambda *shape: jnp.zeros((K, *shape), dtype)  # noqa: E731
     return Solution(x=zeros(n), y=zeros(m_eq), z=zeros(m_in), z_box=zeros(n),
-                    status=jnp.full((K,), Status.NUMERICAL_ERROR, jnp.int32), iterations=jnp.zeros((K,), jnp.int32),
+                    # int(): jnp.full of an IntEnum is weakly typed, and a carry whose types change after the
+                    # first solve recompiles every jitted loop over it (an RL env's scan of steps)
+                    status=jnp.full((K,), int(Status.NUMERICAL_ERROR), jnp.int32), iterations=jnp.zeros((K,), jnp.int32),
                     primal_residual=zeros(), dual_residual=zeros(), gap=zeros())
 
 

@@ -53,7 +53,10 @@ marks every level cold, so the first tick and every reset start cold). The torqu
 starts to the solver's tolerance; in the closed-loop push test (8 pushed robots × 100 ticks, CPU,
 benchmarks/RESULTS.md "Warm start across ticks") iterations per tick fell from 25.1 to 19.5 in float32
 and 27.7 to 24.3 in float64, the batched simulation took 24 % / 32 % less time, with the same survival
-and no QP failure either way.
+and no QP failure either way. Targets that jump from tick to tick make the last solution a worse start
+than the cold one: under random offsets of the COM and orientation targets (an exploring policy) 34.9
+against 25.0 iterations per tick, which is why the RL envs' QP layer turns it off
+(`envs.config.QPActionConfig.warm_start`).
 
 QP failure: a tick whose hierarchy reports a fallback at any level, or a non-finite torque, counts as
 a failure; on a non-finite torque the previous tick's torque is held (it is always finite).
