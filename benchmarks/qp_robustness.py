@@ -122,6 +122,7 @@ def main():
     ap.add_argument("--cost-ratio", type=float, default=None, help="InteriorPoint.cost_ratio (default: dtype's)")
     ap.add_argument("--delta-min", type=float, default=None, help="InteriorPoint.delta_min (default: dtype's)")
     ap.add_argument("--refine", type=int, default=None, help="InteriorPoint.refine (default: dtype's)")
+    ap.add_argument("--refine-predictor", type=int, default=None, help="InteriorPoint.refine_predictor (default: --refine)")
     ap.add_argument("--inf-as", type=float, default=None,
                     help="write every infinite bound as ±this number (how QP formats spell infinity)")
     ap.add_argument("--out", default=None, help="write the table as JSON here")
@@ -134,7 +135,8 @@ def main():
 
     from wbqp_jax import ADMM, QP, InteriorPoint, solve_qp
 
-    solver = InteriorPoint(cost_ratio=a.cost_ratio, delta_min=a.delta_min, refine=a.refine) if a.solver == "ipm" else ADMM()
+    solver = InteriorPoint(cost_ratio=a.cost_ratio, delta_min=a.delta_min, refine=a.refine,
+                           refine_predictor=a.refine_predictor) if a.solver == "ipm" else ADMM()
     solve = jax.jit(lambda qp: solve_qp(qp, solver))
     rows = []
     print(f"# {solver}, {a.problems} problems per family, shape n={N}, m_eq={M_EQ}, m_in={M_IN}"
@@ -160,7 +162,9 @@ def main():
     if a.out:
         Path(a.out).parent.mkdir(parents=True, exist_ok=True)
         cr = a.cost_ratio if a.cost_ratio is None or math.isfinite(a.cost_ratio) else "inf"
-        Path(a.out).write_text(json.dumps(dict(cost_ratio=cr, delta_min=a.delta_min, refine=a.refine, inf_as=a.inf_as, problems=a.problems, rows=rows), indent=1))
+        Path(a.out).write_text(json.dumps(dict(cost_ratio=cr, delta_min=a.delta_min, refine=a.refine,
+                                               refine_predictor=a.refine_predictor, inf_as=a.inf_as,
+                                               problems=a.problems, rows=rows), indent=1))
 
 
 if __name__ == "__main__":
