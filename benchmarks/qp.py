@@ -46,7 +46,7 @@ def parse():
                     help="ours: ipm (InteriorPoint), ipm_normal / ipm_schur (InteriorPoint(kkt=...)), "
                          "ipm_elim (InteriorPoint(eliminate_equalities=True)), "
                          "ipm_fused / ipm_xla (InteriorPoint(cholesky='fused' / 'xla'), GPU comparisons), "
-                         "ipm_r0 / ipm_r1 / ipm_r2 (InteriorPoint(refine=K)), ipm_p0 / ipm_p1 (refine_predictor=K), admm; "
+                         "ipm_r0 / ipm_r1 / ipm_r2 (InteriorPoint(refine=K)), ipm_p0 / ipm_p1 / ipm_p2 (refine_predictor=K; ipm_p2 in float32 is the default before 2026-12-24), admm; "
                          "ipm_plain / "
                          "admm_plain: compaction=0 (every lane runs until the slowest stops)")
     ap.add_argument("--peers", nargs="*", default=["piqp", "proxqp", "osqp", "clarabel", "qpax"])
@@ -107,7 +107,7 @@ def main():
             return InteriorPoint(tol=tol, rtol=rtol, cholesky="xla")
         if name in ("ipm_r0", "ipm_r1", "ipm_r2"):  # refinement steps per Newton solve, forced
             return InteriorPoint(tol=tol, rtol=rtol, refine=int(name[-1]))
-        if name in ("ipm_p0", "ipm_p1"):  # refinement steps of the predictor's solve only, forced
+        if name in ("ipm_p0", "ipm_p1", "ipm_p2"):  # refinement steps of the predictor's solve only, forced
             return InteriorPoint(tol=tol, rtol=rtol, refine_predictor=int(name[-1]))
         if name == "ipm_elim":
             return InteriorPoint(tol=tol, rtol=rtol, eliminate_equalities=True)

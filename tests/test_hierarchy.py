@@ -249,6 +249,11 @@ def test_stack_defaults_resolve_per_dtype():
     assert s64.reg_final == s32.reg_final == Regularization(1e-4, 1e-4, 1e-4)
     assert s64.solver.delta_min is None and s32.solver.delta_min == 1e-5
     assert not s64.warm_start and not s32.warm_start  # off by default (Stack.resolve docstring)
+    # the stack's levels refine the predictor like the corrector; the solver alone does not
+    assert (s64.solver.refine_predictor, s32.solver.refine_predictor) == (0, 2)
+    assert InteriorPoint().refine_predictor is None
+    from wbqp_jax.qp.interior_point import _params
+    assert (_params(InteriorPoint(), np.float32).refine_predictor, _params(InteriorPoint(), np.float32).refine) == (0, 2)
     explicit = Stack((("a",),), pin_tol=3e-3, solver=InteriorPoint(delta_min=1e-4)).resolve(np.float32)
     assert explicit.pin_tol == 3e-3 and explicit.solver.delta_min == 1e-4  # set fields are kept
 

@@ -103,7 +103,7 @@ from wbqp_jax.formulation import (
 )
 from wbqp_jax.qp.problem import QP, Solution, Status
 from wbqp_jax.qp.solve import solve_qp
-from wbqp_jax.qp.solvers import ADMM, Implicit, InteriorPoint, Relaxed
+from wbqp_jax.qp.solvers import ADMM, Implicit, InteriorPoint, Relaxed, _default_refine
 
 __all__ = [
     "Formulation",
@@ -204,7 +204,9 @@ class Stack:
         variable-scaled here, and every closed-loop behaviour was validated with the cost scaled by P alone;
         likewise an unset `InteriorPoint.augment` becomes 0 (the level QPs' P carries `reg`, so K_p is
         never singular; on 3 × 64 benchmark states in float32 the augmentation changed no lane's status
-        and moved level 1's mean iterations by −0.1 to +0.6).
+        and moved level 1's mean iterations by −0.1 to +0.6), and an unset `InteriorPoint.refine_predictor`
+        becomes the solver's `refine` (the predictor refined like the corrector, as the stack was validated;
+        unrefined, level 0 took more iterations on 128 float32 states, benchmarks/RESULTS.md "Refinement steps").
         float32: pin_tol 1e-2, the same reg 1e-5 / reg_final 1e-4, and `InteriorPoint.delta_min` 1e-5
         unless set (since 2026-12-20 also the solver's own float32 default in the Schur form; set here
         for either form). Why (H100 and CPU runs, benchmarks/RESULTS.md): with the former float32 floor
@@ -231,6 +233,10 @@ class Stack:
             solver = dataclasses.replace(solver, cost_ratio=math.inf)
         if isinstance(solver, InteriorPoint) and solver.augment is None:
             solver = dataclasses.replace(solver, augment=0.0)
+        if isinstance(solver, InteriorPoint) and solver.refine_predictor is None:
+            # refined like the corrector: unrefined, the cascade's level 0 took more iterations (RESULTS.md,
+            # "Refinement steps"; the solver's own default is 0)
+            solver = dataclasses.replace(solver, refine_predictor=_default_refine(dtype, solver.refine))
         pick = lambda v, a, b: v if v is not None else (a if is64 else b)  # noqa: E731
         return dataclasses.replace(
             self,

@@ -51,7 +51,7 @@ from wbqp_jax._pytree import pytree_dataclass, static_field
 from wbqp_jax.qp import batching, kkt
 from wbqp_jax.qp.kkt import Dense, mm
 from wbqp_jax.qp.problem import Solution, Status
-from wbqp_jax.qp.solvers import InteriorPoint, _default_tol
+from wbqp_jax.qp.solvers import InteriorPoint, _default_refine, _default_tol
 
 
 @pytree_dataclass
@@ -157,7 +157,7 @@ def _params(cfg: InteriorPoint, dtype) -> _Params:
     # float32's normal form holds AᵀA/δ (δ ≥ 1e-3) next to P: a cost scaled below P's size loses
     # P's small directions there (every full WBC level of tests/test_qp_float32.py at MAX_ITER)
     cost_ratio = 100.0 if is64 else (10.0 if schur else math.inf)
-    refine = cfg.refine if cfg.refine is not None else (0 if is64 else 2)
+    refine = _default_refine(dtype, cfg.refine)
     return _Params(
         tol=tol, rtol=rtol,
         rho_min=cfg.rho_min if cfg.rho_min is not None else (1e-8 if is64 else 1e-6),
@@ -165,7 +165,7 @@ def _params(cfg: InteriorPoint, dtype) -> _Params:
         delta_stall=min(DELTA_STALL_F64, delta_min) if is64 else delta_min,
         boost=0.0 if is64 else FLOAT32_BOOST,
         refine=refine,
-        refine_predictor=cfg.refine_predictor if cfg.refine_predictor is not None else refine,
+        refine_predictor=cfg.refine_predictor if cfg.refine_predictor is not None else 0,
         floor=1e-30 if is64 else 1e-18,
         eps_inf=cfg.infeasibility_tol if is64 else max(cfg.infeasibility_tol, 1e-4),
         schur=schur,

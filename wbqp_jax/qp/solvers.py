@@ -40,6 +40,11 @@ def _default_tol(dtype, tol, rtol):
     return float(tol), float(rtol)
 
 
+def _default_refine(dtype, refine):
+    """The refinement steps per Newton solve actually used for `dtype` (`InteriorPoint.refine`)."""
+    return int(refine) if refine is not None else (0 if np.dtype(dtype) == np.float64 else 2)
+
+
 @dataclasses.dataclass(frozen=True)
 class InteriorPoint:
     """Proximal primal-dual interior point method (the default solver), in the manner of PIQP.
@@ -78,11 +83,13 @@ class InteriorPoint:
         singular tasks), and it converges only linearly along rows whose curvature is ~δ.
       refine: iterative-refinement steps per Newton solve (None → 0 in float64, 2 in float32, where
         the factor also gets a 1e-6 relative diagonal boost that refinement removes).
-      refine_predictor: the same for the predictor's (affine-scaling) solve only; None → `refine`. The
-        predictor only sets the centring σ and the second-order term, so it tolerates a rougher solve:
-        on 512 WBC levels of either form in float32 0 left every iteration count unchanged (CPU), while
-        on the 4-level cascade it cost level 0 a few iterations (7.7 → 8.0 mean, 128 states;
-        benchmarks/RESULTS.md "Refinement steps"), hence not the default.
+      refine_predictor: the same for the predictor's (affine-scaling) solve only; None → 0 (no
+        refinement). The predictor only sets the centring σ and the second-order term, so it tolerates
+        a rougher solve, and it is one of the iteration's two solves: in float32 on an H200 (batch 4096)
+        the WBC levels took 7.3 / 4.9 µs/QP (full / reduced) against 8.3 / 5.6 with it refined, with the
+        same iterations, and the float32 robustness sweep kept every status and iteration count
+        (benchmarks/RESULTS.md "Refinement steps"). `Stack.resolve` sets it to `refine` for the stack's
+        levels: on the 4-level cascade it cost level 0 iterations (7.7 → 8.0 mean, 128 states).
       infeasibility_tol: relative tolerance of the primal/dual infeasibility certificates. A certificate
         must also rule out solutions up to `kkt.CERT_RADIUS` (10) times the iterate's size, so the huge
         duals of a feasible problem with thin bands are not taken for infeasibility.
