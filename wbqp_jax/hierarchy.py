@@ -407,9 +407,13 @@ def _select(pred: jax.Array, a: Any, b: Any) -> Any:
     return jax.tree_util.tree_map(lambda u, v: jnp.where(pred, u, v), a, b)
 
 
+def _dims(qp) -> tuple[int, int, int]:
+    """(n, m_eq, m_in) of a level QP (or of its `jax.eval_shape`)."""
+    return qp.q.shape[0], 0 if qp.A is None else qp.A.shape[0], 0 if qp.C is None else qp.C.shape[0]
+
+
 def _zero_solution(qp, x: jax.Array) -> Solution:
-    m_eq = 0 if qp.A is None else qp.A.shape[0]
-    m_in = 0 if qp.C is None else qp.C.shape[0]
+    _, m_eq, m_in = _dims(qp)
     z = jnp.zeros((), x.dtype)
     return Solution(
         x=x,
@@ -561,7 +565,7 @@ def cold_start(
 
     qp = jax.eval_shape(first_qp, terms, tasks, weights)
     dtype = qp.q.dtype
-    n, m_eq, m_in = qp.q.shape[0], 0 if qp.A is None else qp.A.shape[0], 0 if qp.C is None else qp.C.shape[0]
+    n, m_eq, m_in = _dims(qp)
     K = stack.n_levels
     zeros = lambda *shape: jnp.zeros((K, *shape), dtype)  # noqa: E731
     return Solution(x=zeros(n), y=zeros(m_eq), z=zeros(m_in), z_box=zeros(n),
@@ -575,9 +579,8 @@ def _check_levels(ws: Any, K: int, qp) -> None:
     if not isinstance(ws, Solution):
         raise TypeError("solve_hierarchy(warm_start=...) takes the `levels` of an earlier HierarchySolution "
                         f"(or `cold_start(...)`), got {type(ws).__name__}.")
-    m_eq = 0 if qp.A is None else qp.A.shape[0]
-    m_in = 0 if qp.C is None else qp.C.shape[0]
-    expect = {"x": (K, qp.q.shape[0]), "y": (K, m_eq), "z": (K, m_in), "z_box": (K, qp.q.shape[0]), "status": (K,)}
+    n, m_eq, m_in = _dims(qp)
+    expect = {"x": (K, n), "y": (K, m_eq), "z": (K, m_in), "z_box": (K, n), "status": (K,)}
     for name, shape in expect.items():
         got = tuple(jnp.shape(getattr(ws, name)))
         if got != shape:

@@ -527,7 +527,8 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         xw, yw, zc, zb = kkt.warm_point(warm, dtype)
         r_warm = kkt.residuals(d0, xw, yw, zc, zb)
         # A warm point that already meets the tolerance is returned as is (0 iterations).
-        raw_ok = kkt.converged(r_warm, tol, rtol) & kkt.warm_usable(warm)
+        usable = kkt.warm_usable(warm)
+        raw_ok = kkt.converged(r_warm, tol, rtol) & usable
         zg0 = kkt.group_duals(d0, zc, zb)
         if elim:
             # w of x_w: the free (non-pivot) coordinates; duals regrouped for the [C; I] rows
@@ -551,7 +552,7 @@ def solve(cfg: InteriorPoint, d: Dense, warm: Solution | None):
         # for the cold start; under vmap both
         # branches run, so warm-started lanes pay the cold start's one factorization.
         x0, y0, s0, z0, rho0, delta0 = jax.lax.cond(
-            kkt.warm_usable(warm) & (raw_ok | kkt.warm_plausible(d0, r_warm)), lambda: warm_init, cold_start)
+            usable & (raw_ok | kkt.warm_plausible(d0, r_warm)), lambda: warm_init, cold_start)
 
     pr0 = prods(x0, y0, z0)
     r0 = contract(x0, y0, z0, pr0)
