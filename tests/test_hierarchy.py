@@ -329,6 +329,22 @@ def test_new_targets_do_not_retrace(cascade):
     assert count["n"] == 1
 
 
+def test_concrete_calls_compile_once(cascade):
+    """Un-jitted, the cascade's scan compiled on every call (7.6 s and ~950 memory maps a call)."""
+    from wbqp_jax import hierarchy
+
+    program = hierarchy._hierarchy_program
+    terms, tt, w = cascade.problem(DOUBLE)
+    first = solve_hierarchy(cascade.stack, terms, tt, w)
+    size = program._cache_size()
+    for scale in (2.0, -1.0):
+        off = {k: v * scale for k, v in cascade.offsets.items()}
+        s = solve_hierarchy(cascade.stack, *cascade.problem(DOUBLE, off))
+        assert np.all(np.asarray(s.status) == Status.SOLVED)
+    assert program._cache_size() == size
+    np.testing.assert_allclose(first.tau, cascade.solve(terms, tt, w).tau, atol=1e-9)
+
+
 def test_failed_level_falls_back_without_nan(cascade):
     """A level whose inputs are NaN is rejected: flagged, the previous level's solution is kept, the
     other levels are unaffected, and nothing returned is NaN."""

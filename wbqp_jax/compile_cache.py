@@ -1,4 +1,4 @@
-"""The persistent XLA compilation cache, keyed to this machine.
+"""The persistent XLA compilation cache, keyed to this machine; and the process's memory-map cap.
 
 MJX + QP programs take tens of seconds to compile on a CPU, so every entry point (demo, CLIs, notebooks,
 tests) turns on JAX's persistent compilation cache. XLA:CPU stores native code compiled for the host's
@@ -11,6 +11,8 @@ shared between machines (CI runners, clusters, containers) therefore gets one ca
                          goes below it
     WBQP_JAX_CACHE=0     turn the persistent cache off
     JAX_COMPILATION_CACHE_DIR   if set, used as is (no fingerprint folder): the user's explicit choice
+
+Compiled programs also hold memory maps, which Linux caps per process (`relieve_maps`, below).
 """
 
 from __future__ import annotations
@@ -18,6 +20,8 @@ from __future__ import annotations
 import hashlib
 import os
 import platform
+import time
+import warnings
 from pathlib import Path
 
 
@@ -73,3 +77,84 @@ def enable_compilation_cache(min_compile_secs: float = 0.5, root: str | os.PathL
     jax.config.update("jax_compilation_cache_dir", str(path))
     jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_secs))
     return path
+
+
+# --- the process's memory maps ------------------------------------------------------------------
+#
+# XLA:CPU maps the code of every compiled program into its own memory regions, three per kernel (code,
+# read-only data, data): one `solve_qp` program of a new shape takes about 650 (benchmarks/RESULTS.md,
+# "Many shapes in one process"). Linux caps a process at `vm.max_map_count` (65 530 by default), and
+# XLA aborts the whole process (SIGABRT, "Cannot allocate memory" in an LLVM compile) when a compile
+# crosses it: about 100 new shapes in one process. Only freeing compiled programs unmaps their code.
+
+MAPS_FRACTION = 0.75
+"""Share of `vm.max_map_count` above which compiled programs are freed (concrete `solve_qp` calls) or a
+warning is given (traced ones): the remaining quarter (≈ 16 000 maps) holds ~25 more solver programs."""
+
+_warned = set()
+_last_check = [0.0]
+
+
+def map_usage() -> tuple[int, int] | None:
+    """(memory maps this process holds, the kernel's cap `vm.max_map_count`); None off Linux."""
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            used = sum(1 for _ in f)
+        with open("/proc/sys/vm/max_map_count") as f:
+            cap = int(f.read())
+    except (OSError, ValueError):
+        return None
+    return used, cap
+
+
+def _near_cap() -> tuple[int, int] | None:
+    usage = map_usage()
+    if usage is None or usage[0] < MAPS_FRACTION * usage[1]:
+        return None
+    return usage
+
+
+def relieve_maps() -> bool:
+    """Free every compiled program (`jax.clear_caches()`) when the process is near its map cap.
+
+    Called by `solve_qp` after a concrete call that compiled a new program, where no trace is in
+    progress. Freed programs recompile on their next call (or load from the persistent cache), which
+    beats the process aborting. Returns whether it freed anything.
+    """
+    import jax
+    from jax._src import core
+
+    usage = _near_cap()
+    if usage is None or not core.trace_state_clean():
+        return False
+    jax.clear_caches()
+    if "cleared" not in _warned:
+        _warned.add("cleared")
+        warnings.warn(
+            f"wbqp_jax freed JAX's compiled programs (jax.clear_caches()): this process held {usage[0]} of "
+            f"the {usage[1]} memory maps Linux allows (vm.max_map_count), and XLA:CPU aborts the process when "
+            "a compile crosses it. Programs recompile when next called. To keep them, raise the cap: "
+            "sudo sysctl vm.max_map_count=1048576.",
+            RuntimeWarning, stacklevel=4,  # the caller of solve_qp
+        )
+    return True
+
+
+def warn_near_cap(every: float = 1.0) -> None:
+    """Warn once when the process is near its map cap; for traced calls, which cannot free programs
+    themselves (a trace is in progress). Reads the maps at most once per `every` seconds."""
+    now = time.monotonic()
+    if "traced" in _warned or now - _last_check[0] < every:
+        return
+    _last_check[0] = now
+    usage = _near_cap()
+    if usage is None:
+        return
+    _warned.add("traced")
+    warnings.warn(
+        f"this process holds {usage[0]} of the {usage[1]} memory maps Linux allows (vm.max_map_count); "
+        "XLA:CPU maps every compiled program's code (about 650 maps per solve_qp shape) and aborts the "
+        "process when a compile crosses the cap. Call jax.clear_caches() between problems of new shapes, "
+        "or raise the cap: sudo sysctl vm.max_map_count=1048576.",
+        RuntimeWarning, stacklevel=3,
+    )

@@ -84,6 +84,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from wbqp_jax import _eager
 from wbqp_jax._pytree import coerce_enums, pytree_dataclass
 from wbqp_jax.formulation import (
     Layout,
@@ -488,7 +489,20 @@ def solve_hierarchy(
       `HierarchySolution`. Differentiable in forward and reverse mode (`jax.jvp`/`jacfwd`, `jax.grad`/
       `jacrev`) with respect to every array of `terms`, `tasks` and `weights`, including the paths
       through the pinned `b*` of higher levels.
+
+    A concrete call (outside `jit`) runs one compiled program per (stack, layout, shapes), cached, as
+    `solve_qp` does (wbqp_jax/_eager.py).
     """
+    if _eager.concrete((terms, tasks, weights, warm_start)):
+        # One compiled program per (stack, layout, shapes); the checks of concrete values run first.
+        layout = Layout.from_terms(terms) if layout is None else layout
+        for name, w in (weights or {}).items():
+            _check_weight(name, w)
+        return _eager.run(_hierarchy_program, stack, terms, tasks, weights, layout, warm_start)
+    return _solve_hierarchy(stack, terms, tasks, weights, layout, warm_start)
+
+
+def _solve_hierarchy(stack, terms, tasks, weights, layout, warm_start) -> HierarchySolution:
     p = _prepare(stack, terms, tasks, weights, layout)
     stack = p.stack
     layout, J, b, w, rterms, dtype, D = p.layout, p.J, p.b, p.w, p.rterms, p.dtype, p.D
@@ -543,6 +557,9 @@ def solve_hierarchy(
         # Every level cold: one scan over all K, so one compiled solver (half the compile time).
         carry, outs = jax.lax.scan(lambda c, x: level(c, x, warm=False), carry, xs)
     return _finish(stack, layout, terms, rterms, D * carry.sol.x, J, p.row_level, p.sizes, outs)
+
+
+_hierarchy_program = jax.jit(_highest_precision(_solve_hierarchy), static_argnums=(0, 4))
 
 
 def cold_start(

@@ -17,6 +17,8 @@ arithmetic. With nonnegative duals z_k of the groups, the contract duals are
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -93,13 +95,28 @@ def _no_bound(v, upper: bool):
     return jnp.where(v <= -INF_BOUND, -jnp.inf, v)
 
 
+@dataclasses.dataclass(frozen=True)
+class Shape:
+    """The static part of a validated `QP`: its sizes and working dtype."""
+
+    n: int
+    m_eq: int
+    m_in: int
+    dtype: np.dtype
+
+
 def canonicalize(qp: QP) -> Dense:
-    """Validate `qp` and fill absent blocks. Raises `ValueError` with a fix-it message.
+    """Validate `qp` and fill absent blocks: `build(*validate(qp))`."""
+    return build(*validate(qp))
+
+
+def validate(qp: QP) -> tuple[dict, Shape]:
+    """Check `qp` at the API edge; returns its given fields and its `Shape`. Raises `ValueError` with a
+    fix-it message.
 
     Shapes are always checked (they are static even under `jit`/`vmap`); value checks (NaN, l > u,
     lb > ub, asymmetric or indefinite P) run only on concrete inputs, since traced values are unknown at
-    trace time.
-    Upper bounds ≥ `INF_BOUND` (1e20) and lower bounds ≤ −1e20 become ±inf (no bound).
+    trace time. Only NumPy runs here, so a concrete problem compiles nothing before `build`.
     A traced NaN makes the solver return `Status.NUMERICAL_ERROR` instead.
     """
     if not isinstance(qp, QP):
@@ -166,12 +183,19 @@ def canonicalize(qp: QP) -> Dense:
                          "factorizations have no half-precision kernels): cast with .astype(jnp.float32).")
 
     _check_values(given)
+    m_eq = given["A"].shape[0] if "A" in given else 0
+    m_in = given["C"].shape[0] if "C" in given else 0
+    return given, Shape(n=n, m_eq=m_eq, m_in=m_in, dtype=np.dtype(dtype))
+
+
+def build(given: dict, shape: Shape) -> Dense:
+    """The canonical `Dense` of validated fields (traceable: `solve_qp` runs it inside its compiled
+    program). Upper bounds ≥ `INF_BOUND` (1e20) and lower bounds ≤ −1e20 become ±inf (no bound)."""
+    n, m_in, dtype = shape.n, shape.m_in, shape.dtype
 
     def get(name, default):
         return jnp.asarray(given[name], dtype) if name in given else default
 
-    m_eq = given["A"].shape[0] if "A" in given else 0
-    m_in = given["C"].shape[0] if "C" in given else 0
     inf = jnp.asarray(jnp.inf, dtype)
     P = get("P", jnp.zeros((n, n), dtype))
     return Dense(

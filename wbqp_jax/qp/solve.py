@@ -7,6 +7,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from wbqp_jax import _eager, compile_cache
 from wbqp_jax.qp import admm, diff as diff_mod, interior_point, kkt
 from wbqp_jax.qp.kkt import Dense
 from wbqp_jax.qp.problem import QP, Solution
@@ -45,6 +46,10 @@ def solve_qp(
       status instead of an error: NaN or inf coefficients and a P that is not positive semidefinite
       (`check_convexity`) give `NUMERICAL_ERROR` with x = 0, crossed bounds `PRIMAL_INFEASIBLE`.
 
+    A concrete call (outside `jit`, `vmap` and `grad`) runs one compiled program per solver setting and
+    shape, cached, so a Python loop of solves compiles once (wbqp_jax/_eager.py); near the process's
+    memory-map cap it frees compiled programs first (`compile_cache.relieve_maps`).
+
     Raises:
       ValueError: shapes are inconsistent, or a concrete (non-traced) input holds NaN, l > u, lb > ub,
         an asymmetric or an indefinite P.
@@ -55,12 +60,15 @@ def solve_qp(
         raise TypeError(f"solver must be InteriorPoint(...) or ADMM(...), got {solver!r}.")
     if not isinstance(diff, (Implicit, Relaxed)):
         raise TypeError(f"diff must be Implicit(...) or Relaxed(...), got {diff!r}.")
-    d = kkt.canonicalize(qp)
-    warm = None if warm_start is None else _check_warm(warm_start, d)
-    return _solve(solver, diff, d, warm)
+    given, shape = kkt.validate(qp)
+    warm = None if warm_start is None else _check_warm(warm_start, shape)
+    if _eager.concrete((given, warm)):
+        return _eager.run(_program, solver, diff, shape, given, warm)
+    compile_cache.warn_near_cap()  # traced: the caller's program is being built
+    return _program(solver, diff, shape, given, warm)
 
 
-def _check_warm(ws: Solution, d: Dense) -> Solution:
+def _check_warm(ws: Solution, d: kkt.Shape) -> Solution:
     if not isinstance(ws, Solution):
         raise TypeError(f"warm_start must be a Solution from a previous solve_qp, got {type(ws).__name__}.")
     expect = {"x": d.n, "y": d.m_eq, "z": d.m_in, "z_box": d.n}
@@ -78,6 +86,12 @@ def _run(solver, d: Dense, warm):
     if isinstance(solver, InteriorPoint):
         return interior_point.solve(solver, d, warm)
     return admm.solve(solver, d, warm)
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1, 2))
+def _program(solver, diff, shape: kkt.Shape, given: dict, warm):
+    """The whole solve as one program: canonical form, solver loop, derivative rule."""
+    return _solve(solver, diff, kkt.build(given, shape), warm)
 
 
 @functools.partial(jax.custom_jvp, nondiff_argnums=(0, 1))

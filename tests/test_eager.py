@@ -1,0 +1,99 @@
+"""Concrete (eager) calls of solve_qp run one cached program, and a process near its memory-map cap frees
+compiled programs instead of aborting (wbqp_jax/_eager.py, wbqp_jax/compile_cache.py)."""
+
+from __future__ import annotations
+
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from wbqp_jax import compile_cache
+from wbqp_jax.qp import solve as solve_mod
+from wbqp_jax.qp.problem import QP, Status
+from wbqp_jax.qp.solve import solve_qp
+
+linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc/self/maps")
+
+
+def _qp(n: int, seed: int) -> QP:
+    rng = np.random.default_rng(seed)
+    M = rng.standard_normal((n, n))
+    return QP(P=M @ M.T + np.eye(n), q=rng.standard_normal(n), A=np.ones((1, n)), b=np.ones(1),
+              lb=-np.ones(n), ub=np.ones(n))
+
+
+def _maps() -> int:
+    return compile_cache.map_usage()[0]
+
+
+@linux
+def test_repeated_concrete_solves_compile_once():
+    """Op by op, the solver's while_loop compiled on every call (0.8 s and ~200 memory maps a call)."""
+    first = solve_qp(_qp(5, 0))
+    size, maps = solve_mod._program._cache_size(), _maps()
+    for seed in (1, 2, 3):
+        sol = solve_qp(_qp(5, seed))
+        assert int(sol.status) == Status.SOLVED
+    assert solve_mod._program._cache_size() == size
+    assert _maps() - maps < 50
+    np.testing.assert_allclose(solve_qp(_qp(5, 0)).x, first.x, rtol=0, atol=0)
+
+
+@linux
+def test_eager_vmap_and_grad_do_not_recompile():
+    qps = [_qp(4, s) for s in range(3)]
+    batch = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *qps)
+    loss = lambda q, p: solve_qp(p.replace(q=q)).x.sum()  # noqa: E731
+
+    def once():
+        jax.block_until_ready((jax.vmap(solve_qp)(batch), jax.grad(loss)(jnp.asarray(qps[0].q), qps[0])))
+
+    once()
+    maps = _maps()
+    once()
+    once()
+    assert _maps() - maps < 50
+    x = jax.vmap(solve_qp)(batch).x
+    for i, p in enumerate(qps):
+        np.testing.assert_allclose(x[i], solve_qp(p).x, atol=1e-9)
+
+
+def _near_cap(monkeypatch):
+    monkeypatch.setattr(compile_cache, "map_usage", lambda: (60_000, 65_530))
+    monkeypatch.setattr(compile_cache, "_warned", set())
+    monkeypatch.setattr(compile_cache, "_last_check", [0.0])
+
+
+def test_concrete_solve_near_the_map_cap_frees_programs(monkeypatch):
+    _near_cap(monkeypatch)
+    with pytest.warns(RuntimeWarning, match="freed JAX's compiled programs"):
+        sol = solve_qp(_qp(7, 0))  # a new shape: compiles, then frees
+    assert int(sol.status) == Status.SOLVED
+    assert solve_mod._program._cache_size() == 0
+    assert compile_cache.relieve_maps()  # again, silently (one warning per process)
+
+
+def test_traced_solve_near_the_map_cap_warns(monkeypatch):
+    _near_cap(monkeypatch)
+    with pytest.warns(RuntimeWarning, match="vm.max_map_count"):
+        sol = jax.jit(solve_qp)(_qp(6, 0))
+    assert int(sol.status) == Status.SOLVED
+
+
+def test_far_from_the_cap_nothing_is_freed(monkeypatch):
+    monkeypatch.setattr(compile_cache, "map_usage", lambda: (1_000, 65_530))
+    solve_qp(_qp(3, 0))
+    assert not compile_cache.relieve_maps()
+    assert solve_mod._program._cache_size() > 0
+
+
+def test_map_usage_reads_this_process():
+    usage = compile_cache.map_usage()
+    if not sys.platform.startswith("linux"):
+        assert usage is None
+        return
+    used, cap = usage
+    assert 0 < used < cap

@@ -1,0 +1,37 @@
+"""Concrete calls of the public solvers run one cached compiled program.
+
+Run op by op (outside `jit`), a `lax.while_loop` or `lax.scan` whose body is a new closure on every call
+compiles again on every call: a small `solve_qp` took 0.8 s and ~200 memory maps per call, a
+`solve_hierarchy` 7.6 s and ~950, so a Python loop of solves slowed to a crawl and then aborted at the
+process's map cap (`compile_cache.relieve_maps`). A concrete call therefore goes through a `jax.jit` of
+the same function, compiled once per static configuration and input shape.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+from jax._src import core
+
+from wbqp_jax import compile_cache
+
+_ARRAYS = (jax.Array, np.ndarray, np.generic, bool, int, float)
+
+
+def concrete(tree) -> bool:
+    """True when no trace is in progress and every leaf of `tree` is a concrete array or number (so it can
+    be passed to a compiled program). Traced calls, and inputs of other types, run inline as before."""
+    if not core.trace_state_clean():
+        return False
+    leaves = jax.tree_util.tree_leaves(tree)
+    return all(isinstance(v, _ARRAYS) and not isinstance(v, jax.core.Tracer) for v in leaves)
+
+
+def run(program, *args, **kwargs):
+    """Call the jitted `program`; when that compiled a new program, let `compile_cache.relieve_maps` free
+    compiled programs if the process nears its memory-map cap."""
+    compiled = program._cache_size()
+    out = program(*args, **kwargs)
+    if program._cache_size() != compiled:
+        compile_cache.relieve_maps()
+    return out
