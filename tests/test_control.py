@@ -242,3 +242,28 @@ def test_controller_warm_starts_across_ticks():
             assert np.all(np.asarray(info2.iterations) <= 2), info2.iterations
         else:
             assert np.array_equal(np.asarray(info2.iterations), np.asarray(info1.iterations))
+
+
+def test_concrete_controller_steps_compile_once():
+    """Un-jitted ticks run one cached program (op by op a tick took 6.5 s on this CPU), with the jitted
+    tick's torques. (`init`'s arrays are uncommitted to a device and a tick's are committed, which jit
+    keys apart: the second tick compiles once more, then none does.)"""
+    import jax
+
+    from wbqp_jax.control import controller as C
+    from wbqp_jax.control.behaviours import default_controller
+    from wbqp_jax.control.sim import initial_data
+
+    robot = humanoid()
+    d = initial_data(robot)
+    ctrl = default_controller(robot)
+    st0 = ctrl.init(d)
+    st1, tau1, _ = C.controller_step(ctrl, st0, d, ctrl.hold_targets(d))
+    st2, _, _ = C.controller_step(ctrl, st1, d, ctrl.hold_targets(d))
+    size = C._controller_program._cache_size()
+    for _ in range(2):
+        st2, _, info2 = C.controller_step(ctrl, st2, d, ctrl.hold_targets(d))
+    assert C._controller_program._cache_size() == size
+    assert not bool(info2.qp_failed)
+    _, tau_jit, _ = jax.jit(lambda st, d: C.controller_step(ctrl, st, d, ctrl.hold_targets(d)))(st0, d)
+    np.testing.assert_allclose(tau1, tau_jit, atol=1e-6)

@@ -92,6 +92,24 @@ def test_linear_term_dominating_P():
         assert int(slow.status) == Status.SOLVED and int(slow.iterations) > int(sol.iterations)
 
 
+@pytest.mark.parametrize("scale", [1e8, 1e10])
+def test_data_beyond_the_tolerance_round_off_solve(scale):
+    """Planted problems with every coefficient ×`scale`: their residuals' round-off (eps × 1e8 ≈ 2e-8)
+    exceeds float64's absolute 1e-8, which therefore could not be met; they ended MAX_ITER after 100
+    iterations at the right x. A residual within 10 eps of its terms' size now counts as met
+    (`kkt.converged`), and the same x comes out SOLVED, as Clarabel finds it."""
+    qp, star = planted(np.random.default_rng(7), 20, 5, 10)
+    big = qp.replace(P=qp.P * scale, q=qp.q * scale, A=qp.A * scale, b=qp.b * scale, C=qp.C * scale,
+                     l=qp.l * scale, u=qp.u * scale)
+    sol = solve_default(big)
+    assert int(sol.status) == Status.SOLVED
+    assert int(sol.iterations) <= 40, int(sol.iterations)
+    np.testing.assert_allclose(sol.x, star["x"], atol=1e-6)
+    _, f_ref, status = clarabel_solve(big)
+    assert status == "Solved"
+    assert abs(objective(big, sol.x) - f_ref) <= 1e-9 * abs(f_ref)
+
+
 def test_redundant_equalities():
     qp, star = planted(np.random.default_rng(11), 12, 4, 5, redundant_eq=3)
     sol, _ = _check_against_clarabel(qp)

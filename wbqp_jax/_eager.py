@@ -30,8 +30,9 @@ def concrete(tree) -> bool:
 def run(program, *args, **kwargs):
     """Call the jitted `program`; when that compiled a new program, let `compile_cache.relieve_maps` free
     compiled programs if the process nears its memory-map cap."""
-    compiled = program._cache_size()
+    size = getattr(program, "_cache_size", lambda: None)  # jaxlib's PjitFunction; absent: never relieve
+    compiled = size()
     out = program(*args, **kwargs)
-    if program._cache_size() != compiled:
+    if size() != compiled:
         compile_cache.relieve_maps()
     return out

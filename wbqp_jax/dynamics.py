@@ -34,7 +34,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from wbqp_jax import contact
+from wbqp_jax import _eager, contact
 from wbqp_jax._pytree import pytree_dataclass, static_field
 from wbqp_jax.robots.robot import Robot, Support, _names
 
@@ -112,7 +112,14 @@ class Centroidal:
 
 def forward_terms(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     """Run only the MJX stages the terms need: kinematics → com_pos → crb (H) → com_vel (cvel,
-    cdof_dot) → rne (qfrc_bias) → passive (qfrc_passive). No collision, constraints or integration."""
+    cdof_dot) → rne (qfrc_bias) → passive (qfrc_passive). No collision, constraints or integration.
+    A concrete call (outside `jit`) runs one compiled program, cached (op by op it took 4 s)."""
+    if _eager.concrete((m, d)):
+        return _eager.run(_forward_program, m, d)
+    return _forward_terms(m, d)
+
+
+def _forward_terms(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     d = mjx.kinematics(m, d)
     d = mjx.com_pos(m, d)
     d = mjx.crb(m, d)
@@ -120,6 +127,9 @@ def forward_terms(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     d = mjx.rne(m, d)
     d = mjx.passive(m, d)
     return d
+
+
+_forward_program = jax.jit(_forward_terms)
 
 
 def whole_body_terms(robot: Robot, m: mjx.Model, d: mjx.Data, active, *, mu=None) -> WholeBodyTerms:

@@ -72,7 +72,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from wbqp_jax import dynamics as dyn
+from wbqp_jax import _eager, dynamics as dyn
 from wbqp_jax._pytree import pytree_dataclass
 from wbqp_jax.formulation import Regularization
 from wbqp_jax.hierarchy import HierarchySolution, Stack, cold_start, solve_hierarchy
@@ -337,6 +337,11 @@ class WholeBodyController:
     def hold_targets(self, d: mjx.Data) -> Targets:
         """Stand still where the robot is: COM and feet held at their current values, pelvis and torso
         upright (yaw kept), posture at the standing pose, every support in contact."""
+        if _eager.concrete(d):
+            return _eager.run(_hold_program, self, d)
+        return self._hold_targets(d)
+
+    def _hold_targets(self, d: mjx.Data) -> Targets:
         robot, g, m = self.robot, self.gains, self.robot.m
         dt = d.qpos.dtype
         d = dyn.forward_terms(m, d)
@@ -487,8 +492,15 @@ def controller_step(ctrl: WholeBodyController, state: ControllerState, d: mjx.Da
     """One control tick: `(state, d, targets) -> (state, tau, info)` (see the module docstring).
 
     `d` may come straight from `mjx.step` (its kinematics are recomputed here). Pure, jittable,
-    vmappable over any leading batch of `state, d, targets`.
+    vmappable over any leading batch of `state, d, targets`. A concrete call (outside `jit`) runs one
+    compiled program per controller and shapes, cached (op by op, one tick took 6.5 s on a CPU).
     """
+    if _eager.concrete((state, d, targets)):
+        return _eager.run(_controller_program, ctrl, state, d, targets)
+    return _controller_step(ctrl, state, d, targets)
+
+
+def _controller_step(ctrl: WholeBodyController, state: ControllerState, d: mjx.Data, targets: Targets):
     terms, tasks, weights, active = tick_problem(ctrl, d, targets)
     warm = state.levels if ctrl.warm_start else None
     sol: HierarchySolution = solve_hierarchy(ctrl.stack, terms, tasks, weights, warm_start=warm)
@@ -499,6 +511,10 @@ def controller_step(ctrl: WholeBodyController, state: ControllerState, d: mjx.Da
                     iterations=sol.iterations, active=active, dynamics_residual=sol.dynamics_residual,
                     F_s=sol.F_s, qdd=sol.qdd)
     return ControllerState(tau=tau, levels=sol.levels), tau, info
+
+
+_controller_program = jax.jit(_controller_step, static_argnums=0)
+_hold_program = jax.jit(WholeBodyController._hold_targets, static_argnums=0)
 
 
 def tick_problem(ctrl: WholeBodyController, d: mjx.Data, targets: Targets):

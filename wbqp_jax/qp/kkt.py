@@ -497,12 +497,25 @@ def residuals(d: Dense, x, y, z, z_box, pr: Products | None = None) -> Residuals
     )
 
 
+ROUNDOFF = 10.0
+"""A residual within ROUNDOFF · eps · scale is at the floor of its own round-off: a tolerance below that
+cannot be met in the dtype, so it counts as met (`converged`)."""
+
+
 def converged(r: Residuals, tol, rtol):
-    return (
-        (r.primal <= tol + rtol * r.primal_scale)
-        & (r.dual <= tol + rtol * r.dual_scale)
-        & (r.gap <= tol + rtol * r.gap_scale)
-    )
+    """Each residual ≤ max(tol + rtol · scale, ROUNDOFF · eps · scale).
+
+    The floor matters only where a residual's terms are so large that its round-off exceeds `tol`: in
+    float64 with the default 1e-8, terms beyond ~5e6 (a QP scaled by 1e8 stalled at a dual residual of
+    1.5e-8 and a gap of 6e-8 and ended MAX_ITER after 100 iterations at the right x). It never binds on
+    the WBC levels, nor in float32 with its default rtol of 1e-5 (≫ 10 eps = 1.2e-6).
+    """
+    floor = ROUNDOFF * jnp.finfo(r.primal.dtype).eps
+
+    def ok(res, scale):
+        return res <= jnp.maximum(tol + rtol * scale, floor * scale)
+
+    return ok(r.primal, r.primal_scale) & ok(r.dual, r.dual_scale) & ok(r.gap, r.gap_scale)
 
 
 # ----------------------------------------------------------------------------------------------
