@@ -11,7 +11,7 @@ import pytest
 
 from _qp_fixtures import clarabel_solve, kkt_residuals, objective, planted, stack, wbc_level
 from wbqp_jax import QP, Status
-from wbqp_jax.qp import InteriorPoint, solve_qp
+from wbqp_jax.qp import ADMM, InteriorPoint, solve_qp
 
 TIGHT = InteriorPoint(tol=1e-10)
 solve_tight = jax.jit(lambda qp: solve_qp(qp, TIGHT))
@@ -96,7 +96,7 @@ def test_linear_term_dominating_P():
 def test_data_beyond_the_tolerance_round_off_solve(scale):
     """Planted problems with every coefficient ×`scale`: their residuals' round-off (eps × 1e8 ≈ 2e-8)
     exceeds float64's absolute 1e-8, which therefore could not be met; they ended MAX_ITER after 100
-    iterations at the right x. A residual within 10 eps of its terms' size now counts as met
+    iterations at the right x. A residual within 50 eps of its terms' size now counts as met
     (`kkt.converged`), and the same x comes out SOLVED, as Clarabel finds it."""
     qp, star = planted(np.random.default_rng(7), 20, 5, 10)
     big = qp.replace(P=qp.P * scale, q=qp.q * scale, A=qp.A * scale, b=qp.b * scale, C=qp.C * scale,
@@ -108,6 +108,12 @@ def test_data_beyond_the_tolerance_round_off_solve(scale):
     _, f_ref, status = clarabel_solve(big)
     assert status == "Solved"
     assert abs(objective(big, sol.x) - f_ref) <= 1e-9 * abs(f_ref)
+    # ADMM's gap stalls at ~30 eps of its terms (a 3-variable QP with an equality row, ×scale)
+    small = QP(P=np.diag([1.0, 2.0, 3.0]) * scale, q=np.array([1.0, -5.0, 0.5]) * scale, A=np.ones((1, 3)) * scale,
+               b=np.full(1, 0.3 * scale), lb=-np.ones(3), ub=np.ones(3))
+    admm = jax.jit(lambda p: solve_qp(p, ADMM()))(small)
+    assert int(admm.status) == Status.SOLVED
+    np.testing.assert_allclose(admm.x, [-0.65, 1.0, -0.05], atol=1e-6)
 
 
 def test_redundant_equalities():
@@ -468,6 +474,18 @@ def test_validation_messages():
         InteriorPoint(augment=-1.0)
     with pytest.raises(ValueError, match=r"float16.*astype\(jnp.float32\)"):
         solve_qp(QP(P=jnp.eye(3, dtype=jnp.float16), q=jnp.ones(3, jnp.float16)))
+
+
+def test_scipy_sparse_matrices_are_taken_dense():
+    """QP test sets (Maros–Meszaros converters, qpbenchmark) ship P, A and C as scipy.sparse matrices;
+    they gave an obscure TypeError from np.isnan."""
+    import scipy.sparse as sp
+
+    qp, star = planted(np.random.default_rng(3), 6, 2, 3)
+    sparse = qp.replace(P=sp.csc_matrix(qp.P), A=sp.csr_matrix(qp.A), C=sp.coo_matrix(qp.C))
+    sol = solve_qp(sparse)
+    assert int(sol.status) == Status.SOLVED
+    np.testing.assert_allclose(sol.x, solve_qp(qp).x, rtol=0, atol=1e-12)
 
 
 def test_float64_numpy_input_without_x64_runs_in_float32_without_a_warning():

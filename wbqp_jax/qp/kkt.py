@@ -126,6 +126,9 @@ def validate(qp: QP) -> tuple[dict, Shape]:
         value = getattr(qp, name)
         if value is None:
             continue
+        if hasattr(value, "toarray") and hasattr(value, "nnz"):
+            # scipy.sparse, as QP test sets and converters ship P, A and C: the solvers are dense
+            value = value.toarray()
         if not hasattr(value, "shape"):
             value = np.asarray(value)
         if value.ndim != _NDIM[name]:
@@ -497,18 +500,20 @@ def residuals(d: Dense, x, y, z, z_box, pr: Products | None = None) -> Residuals
     )
 
 
-ROUNDOFF = 10.0
+ROUNDOFF = 50.0
 """A residual within ROUNDOFF · eps · scale is at the floor of its own round-off: a tolerance below that
-cannot be met in the dtype, so it counts as met (`converged`)."""
+cannot be met in the dtype, so it counts as met (`converged`). A residual sums many terms, each rounded
+to eps of its size; ADMM's gap stalled at ~30 eps (10 left it at MAX_ITER), and 50 eps stays below
+float32's default rtol (1e-5 > 50 · 1.2e-7)."""
 
 
 def converged(r: Residuals, tol, rtol):
     """Each residual ≤ max(tol + rtol · scale, ROUNDOFF · eps · scale).
 
     The floor matters only where a residual's terms are so large that its round-off exceeds `tol`: in
-    float64 with the default 1e-8, terms beyond ~5e6 (a QP scaled by 1e8 stalled at a dual residual of
+    float64 with the default 1e-8, terms beyond ~1e6 (a QP scaled by 1e8 stalled at a dual residual of
     1.5e-8 and a gap of 6e-8 and ended MAX_ITER after 100 iterations at the right x). It never binds on
-    the WBC levels, nor in float32 with its default rtol of 1e-5 (≫ 10 eps = 1.2e-6).
+    the WBC levels, nor in float32 with its default rtol of 1e-5.
     """
     floor = ROUNDOFF * jnp.finfo(r.primal.dtype).eps
 

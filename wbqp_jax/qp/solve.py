@@ -25,6 +25,7 @@ def solve_qp(
     Args:
       qp: the problem (`wbqp_jax.QP`); absent blocks are `None`, ±inf bounds mean "no bound", and so do
         upper bounds ≥ 1e20 and lower bounds ≤ −1e20 (`kkt.INF_BOUND`: how QP formats spell infinity).
+        scipy.sparse matrices are taken dense (the solvers are dense).
       solver: `InteriorPoint()` (default) or `ADMM()`; static settings, never traced.
       warm_start: a previous `Solution` of a problem of the same shape (x, y, z, z_box are used;
         non-finite entries count as 0, and a point whose primal or dual residual exceeds 1/√eps times
