@@ -96,7 +96,7 @@ def test_linear_term_dominating_P():
 def test_data_beyond_the_tolerance_round_off_solve(scale):
     """Planted problems with every coefficient ×`scale`: their residuals' round-off (eps × 1e8 ≈ 2e-8)
     exceeds float64's absolute 1e-8, which therefore could not be met; they ended MAX_ITER after 100
-    iterations at the right x. A residual within 50 eps of its terms' size now counts as met
+    iterations at the right x. A residual within 10 eps (ADMM: 50) of its terms' size now counts as met
     (`kkt.converged`), and the same x comes out SOLVED, as Clarabel finds it."""
     qp, star = planted(np.random.default_rng(7), 20, 5, 10)
     big = qp.replace(P=qp.P * scale, q=qp.q * scale, A=qp.A * scale, b=qp.b * scale, C=qp.C * scale,

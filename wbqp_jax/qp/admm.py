@@ -135,7 +135,7 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
             xp, yp = xp + dx, yp + act * (At(dx) - r2) / delta
         # a dual on the wrong side means the guess was wrong: clip it, and let the residuals decide
         yp = jnp.where(is_eq, yp, jnp.where(upper, jnp.maximum(yp, 0.0), jnp.minimum(yp, 0.0)))
-        ok = kkt.converged(kkt.residuals(d, *unscale(xp, yp)), tol, rtol)
+        ok = kkt.converged(kkt.residuals(d, *unscale(xp, yp)), tol, rtol, kkt.ROUNDOFF_FIRST_ORDER)
         ok &= jnp.all(jnp.isfinite(xp)) & jnp.all(jnp.isfinite(yp))
         return xp, yp, ok
 
@@ -153,7 +153,7 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
         y0 = jnp.where(keep, jnp.concatenate(kkt.scale_duals(sc, yw, zw, zbw)), 0.0)
     z0 = jnp.clip(At(x0), lo, hi)
     r0 = kkt.residuals(d, *unscale(x0, y0))
-    conv0 = kkt.converged(r0, tol, rtol) & keep  # a warm point may already be a solution
+    conv0 = kkt.converged(r0, tol, rtol, kkt.ROUNDOFF_FIRST_ORDER) & keep  # a warm point may already be a solution
     state = ADMMState(
         x=x0, z=z0, y=y0, rho=jnp.asarray(cfg.rho, dtype), k=jnp.zeros((), jnp.int32),
         status=jnp.select([~ok_inputs, crossed, conv0],
@@ -171,7 +171,7 @@ def solve(cfg: ADMM, d: Dense, warm: Solution | None):
         finite = jnp.all(jnp.isfinite(x)) & jnp.all(jnp.isfinite(y)) & jnp.all(jnp.isfinite(z))
         xu, yu, zu, zbu = unscale(x, y)
         r = kkt.residuals(d, xu, yu, zu, zbu)
-        conv = kkt.converged(r, tol, rtol)
+        conv = kkt.converged(r, tol, rtol, kkt.ROUNDOFF_FIRST_ORDER)
         # OSQP §3.4 certificates on the change over the block, in the original units.
         dxu, dyu, dzu, dzbu = unscale(x - st.x, y - st.y)
         pinf = kkt.primal_infeasible(d, bnd.mask, bnd.h, dyu, bnd.mask * kkt.group_duals(d, dzu, dzbu), eps_inf,

@@ -500,22 +500,24 @@ def residuals(d: Dense, x, y, z, z_box, pr: Products | None = None) -> Residuals
     )
 
 
-ROUNDOFF = 50.0
+ROUNDOFF = 10.0
 """A residual within ROUNDOFF · eps · scale is at the floor of its own round-off: a tolerance below that
-cannot be met in the dtype, so it counts as met (`converged`). A residual sums many terms, each rounded
-to eps of its size; ADMM's gap stalled at ~30 eps (10 left it at MAX_ITER), and 50 eps stays below
-float32's default rtol (1e-5 > 50 · 1.2e-7)."""
+cannot be met in the dtype, so it counts as met (`converged`). The interior point's Newton steps reach
+it (50 stopped CVXQP3_M at a gap of 3.7e-8 that they take below 1e-8)."""
+ROUNDOFF_FIRST_ORDER = 50.0
+"""The same for ADMM, whose first-order iterates stall higher: its gap stalled near 30 eps of its terms
+and ended MAX_ITER with the floor at 10. Both stay below float32's default rtol (1e-5 > 50 · 1.2e-7)."""
 
 
-def converged(r: Residuals, tol, rtol):
-    """Each residual ≤ max(tol + rtol · scale, ROUNDOFF · eps · scale).
+def converged(r: Residuals, tol, rtol, roundoff: float = ROUNDOFF):
+    """Each residual ≤ max(tol + rtol · scale, roundoff · eps · scale).
 
     The floor matters only where a residual's terms are so large that its round-off exceeds `tol`: in
-    float64 with the default 1e-8, terms beyond ~1e6 (a QP scaled by 1e8 stalled at a dual residual of
-    1.5e-8 and a gap of 6e-8 and ended MAX_ITER after 100 iterations at the right x). It never binds on
-    the WBC levels, nor in float32 with its default rtol of 1e-5.
+    float64 with the default 1e-8, terms beyond ~5e6 for the interior point (a QP scaled by 1e8 stalled
+    at a dual residual of 1.5e-8 and a gap of 6e-8 and ended MAX_ITER after 100 iterations at the right
+    x). It never binds on the WBC levels, nor in float32 with its default rtol of 1e-5.
     """
-    floor = ROUNDOFF * jnp.finfo(r.primal.dtype).eps
+    floor = roundoff * jnp.finfo(r.primal.dtype).eps
 
     def ok(res, scale):
         return res <= jnp.maximum(tol + rtol * scale, floor * scale)

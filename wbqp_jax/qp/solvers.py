@@ -19,9 +19,10 @@ terms that make up the residual (e.g. ‖Px‖, ‖q‖, ‖Aᵀy‖, … for th
     float32: tol = 1e-4, rtol = 1e-5   (float32 rounds ‖Px‖ to ~1e-7 relative, so a purely absolute
                                         1e-4 is out of reach on problems with large entries)
 
-Below round-off no tolerance can be met: a residual within 50 eps · scale (`kkt.ROUNDOFF`) counts as
-met whatever `tol` says. It binds only on data so large that this exceeds `tol` (float64 at 1e-8:
-terms beyond ~1e6, where such problems had ended `MAX_ITER` at the right answer).
+Below round-off no tolerance can be met: a residual within 10 eps · scale (`kkt.ROUNDOFF`; ADMM's
+first-order iterates 50 eps, `kkt.ROUNDOFF_FIRST_ORDER`) counts as met whatever `tol` says. It binds
+only on data so large that this exceeds `tol` (float64 at 1e-8: terms beyond ~5e6 for the interior
+point, ~1e6 for ADMM, where such problems had ended `MAX_ITER` at the right answer).
 """
 
 from __future__ import annotations
