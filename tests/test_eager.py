@@ -97,3 +97,14 @@ def test_map_usage_reads_this_process():
         return
     used, cap = usage
     assert 0 < used < cap
+
+
+def test_unhashable_static_arguments_are_detected():
+    """solve_hierarchy runs inline when its stack cannot key a compiled program (a spec holding an array)."""
+    from wbqp_jax import _eager
+
+    assert _eager.hashable(("com",), None)
+    assert not _eager.hashable((np.ones(2),), None)
+    assert _eager.concrete({"a": np.ones(2), "b": jnp.zeros(1), "c": 1.0})
+    assert not _eager.concrete({"a": object()})
+    assert not jax.jit(lambda x: jnp.asarray(_eager.concrete(x)))(jnp.ones(2))  # traced

@@ -27,6 +27,16 @@ def concrete(tree) -> bool:
     return all(isinstance(v, _ARRAYS) and not isinstance(v, jax.core.Tracer) for v in leaves)
 
 
+def hashable(*static) -> bool:
+    """True when the static arguments can key a compiled program (a task spec holding an array cannot:
+    such calls run inline)."""
+    try:
+        hash(static)
+    except TypeError:
+        return False
+    return True
+
+
 def run(program, *args, **kwargs):
     """Call the jitted `program`; when that compiled a new program, let `compile_cache.relieve_maps` free
     compiled programs if the process nears its memory-map cap."""

@@ -493,7 +493,7 @@ def solve_hierarchy(
     A concrete call (outside `jit`) runs one compiled program per (stack, layout, shapes), cached, as
     `solve_qp` does (wbqp_jax/_eager.py).
     """
-    if _eager.concrete((terms, tasks, weights, warm_start)):
+    if _eager.concrete((terms, tasks, weights, warm_start)) and _eager.hashable(stack, layout):
         # One compiled program per (stack, layout, shapes); the checks of concrete values run first.
         layout = Layout.from_terms(terms) if layout is None else layout
         for name, w in (weights or {}).items():
