@@ -76,11 +76,32 @@ def test_concrete_solve_near_the_map_cap_frees_programs(monkeypatch):
     assert compile_cache.relieve_maps()  # again, silently (one warning per process)
 
 
-def test_traced_solve_near_the_map_cap_warns(monkeypatch):
+def test_traced_solve_near_the_map_cap_frees_programs(monkeypatch):
+    """A caller's jit over many shapes frees compiled programs mid-trace; its own program still compiles
+    and solves, and earlier programs recompile when called again."""
+    qp = _qp(6, 0)
+    before = solve_qp(qp)  # a concrete call caches a program of ours
+    assert solve_mod._program._cache_size() > 0
     _near_cap(monkeypatch)
-    with pytest.warns(RuntimeWarning, match="vm.max_map_count"):
-        sol = jax.jit(solve_qp)(_qp(6, 0))
+    jitted = jax.jit(solve_qp)
+    with pytest.warns(RuntimeWarning, match="freed JAX's compiled programs"):
+        sol = jitted(qp)
+    assert solve_mod._program._cache_size() == 0  # freed during the trace
     assert int(sol.status) == Status.SOLVED
+    np.testing.assert_allclose(sol.x, before.x, atol=1e-9)
+    np.testing.assert_allclose(solve_qp(qp).x, before.x, atol=1e-9)  # recompiles
+    # JAX does not cache a program whose trace saw the clear: the next call traces it once more, then caches
+    np.testing.assert_allclose(jitted(qp).x, before.x, atol=1e-9)
+    jitted(qp)
+    assert jitted._cache_size() == 1
+
+
+def test_traced_checks_are_throttled(monkeypatch):
+    _near_cap(monkeypatch)
+    with pytest.warns(RuntimeWarning):
+        assert compile_cache.relieve_maps(every=60.0)
+    assert not compile_cache.relieve_maps(every=60.0)  # read again only after a minute
+    assert compile_cache.relieve_maps()  # concrete calls always read
 
 
 def test_far_from_the_cap_nothing_is_freed(monkeypatch):

@@ -88,8 +88,8 @@ def enable_compilation_cache(min_compile_secs: float = 0.5, root: str | os.PathL
 # crosses it: about 100 new shapes in one process. Only freeing compiled programs unmaps their code.
 
 MAPS_FRACTION = 0.75
-"""Share of `vm.max_map_count` above which compiled programs are freed (concrete `solve_qp` calls) or a
-warning is given (traced ones): the remaining quarter (≈ 16 000 maps) holds ~25 more solver programs."""
+"""Share of `vm.max_map_count` above which `relieve_maps` frees every compiled program: the remaining
+quarter (≈ 16 000 maps) holds ~25 more solver programs."""
 
 _warned = set()
 _last_check = [0.0]
@@ -114,18 +114,33 @@ def _near_cap() -> tuple[int, int] | None:
     return usage
 
 
-def relieve_maps() -> bool:
+def _library_dirs() -> tuple[str, ...]:
+    """The folders of wbqp_jax and jax, whose frames a warning skips (a traced call is deep in jax)."""
+    import jax
+
+    return tuple(str(Path(m.__file__).parent) + os.sep for m in (jax, __import__("wbqp_jax")))
+
+
+def relieve_maps(every: float = 0.0) -> bool:
     """Free every compiled program (`jax.clear_caches()`) when the process is near its map cap.
 
-    Called by `solve_qp` after a concrete call that compiled a new program, where no trace is in
-    progress. Freed programs recompile on their next call (or load from the persistent cache), which
-    beats the process aborting. Returns whether it freed anything.
+    `solve_qp` calls it after a concrete call that compiled a new program, and (with `every` = 1 s)
+    whenever a caller's `jit` traces it, before that caller's program compiles: a loop that jits a solve
+    per problem shape would otherwise abort after ~100 shapes. Clearing mid-trace is safe: the trace in
+    progress keeps what it has built and its program compiles and runs; JAX only leaves that one program
+    uncached, so the caller's next call traces and compiles it once more. Freed
+    programs recompile on their next call (or load from the persistent cache), which beats the process
+    aborting. `every` throttles the read of /proc/self/maps (milliseconds at tens of thousands of
+    maps) to once per that many seconds. Returns whether it freed anything.
     """
     import jax
-    from jax._src import core
 
+    now = time.monotonic()
+    if every and now - _last_check[0] < every:
+        return False
+    _last_check[0] = now
     usage = _near_cap()
-    if usage is None or not core.trace_state_clean():
+    if usage is None:
         return False
     jax.clear_caches()
     if "cleared" not in _warned:
@@ -135,26 +150,6 @@ def relieve_maps() -> bool:
             f"the {usage[1]} memory maps Linux allows (vm.max_map_count), and XLA:CPU aborts the process when "
             "a compile crosses it. Programs recompile when next called. To keep them, raise the cap: "
             "sudo sysctl vm.max_map_count=1048576.",
-            RuntimeWarning, stacklevel=4,  # the caller of solve_qp
+            RuntimeWarning, skip_file_prefixes=_library_dirs(),  # point at the user's call
         )
     return True
-
-
-def warn_near_cap(every: float = 1.0) -> None:
-    """Warn once when the process is near its map cap; for traced calls, which cannot free programs
-    themselves (a trace is in progress). Reads the maps at most once per `every` seconds."""
-    now = time.monotonic()
-    if "traced" in _warned or now - _last_check[0] < every:
-        return
-    _last_check[0] = now
-    usage = _near_cap()
-    if usage is None:
-        return
-    _warned.add("traced")
-    warnings.warn(
-        f"this process holds {usage[0]} of the {usage[1]} memory maps Linux allows (vm.max_map_count); "
-        "XLA:CPU maps every compiled program's code (about 650 maps per solve_qp shape) and aborts the "
-        "process when a compile crosses the cap. Call jax.clear_caches() between problems of new shapes, "
-        "or raise the cap: sudo sysctl vm.max_map_count=1048576.",
-        RuntimeWarning, stacklevel=3,
-    )

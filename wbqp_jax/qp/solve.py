@@ -48,8 +48,9 @@ def solve_qp(
       (`check_convexity`) give `NUMERICAL_ERROR` with x = 0, crossed bounds `PRIMAL_INFEASIBLE`.
 
     A concrete call (outside `jit`, `vmap` and `grad`) runs one compiled program per solver setting and
-    shape, cached, so a Python loop of solves compiles once (wbqp_jax/_eager.py); near the process's
-    memory-map cap it frees compiled programs first (`compile_cache.relieve_maps`).
+    shape, cached, so a Python loop of solves compiles once (wbqp_jax/_eager.py). Near the process's
+    memory-map cap (XLA:CPU maps every compiled program's code; Linux caps the maps) a call, concrete or
+    being traced, frees JAX's compiled programs first, with one warning (`compile_cache.relieve_maps`).
 
     Raises:
       ValueError: shapes are inconsistent, or a concrete (non-traced) input holds NaN, l > u, lb > ub,
@@ -65,19 +66,19 @@ def solve_qp(
     warm = None if warm_start is None else _check_warm(warm_start, shape)
     if _eager.concrete((given, warm)):
         return _eager.run(_program, solver, diff, shape, given, warm)
-    compile_cache.warn_near_cap()  # traced: the caller's program is being built
+    compile_cache.relieve_maps(every=1.0)  # traced: before the caller's program compiles
     return _program(solver, diff, shape, given, warm)
 
 
-def _check_warm(ws: Solution, d: kkt.Shape) -> Solution:
+def _check_warm(ws: Solution, shape: kkt.Shape) -> Solution:
     if not isinstance(ws, Solution):
         raise TypeError(f"warm_start must be a Solution from a previous solve_qp, got {type(ws).__name__}.")
-    expect = {"x": d.n, "y": d.m_eq, "z": d.m_in, "z_box": d.n}
+    expect = {"x": shape.n, "y": shape.m_eq, "z": shape.m_in, "z_box": shape.n}
     for name, size in expect.items():
-        shape = tuple(getattr(ws, name).shape)
-        if shape != (size,):
+        got = tuple(getattr(ws, name).shape)
+        if got != (size,):
             raise ValueError(
-                f"warm_start.{name} has shape {shape} but this problem needs ({size},): "
+                f"warm_start.{name} has shape {got} but this problem needs ({size},): "
                 "warm-start from a solution of a problem with the same dimensions."
             )
     return jax.tree_util.tree_map(lambda a: jax.lax.stop_gradient(a), ws)
