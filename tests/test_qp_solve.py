@@ -488,6 +488,28 @@ def test_scipy_sparse_matrices_are_taken_dense():
     np.testing.assert_allclose(sol.x, solve_qp(qp).x, rtol=0, atol=1e-12)
 
 
+def test_a_problem_too_large_for_memory_is_refused_before_anything_is_allocated(monkeypatch):
+    """The solvers are dense: a test set's large sparse problem (Maros–Meszaros has n up to 90 000) would
+    be expanded to dense matrices and the process killed out of memory mid-solve. It is refused up front,
+    before a scipy.sparse matrix is expanded, in proportion to the dtype's size."""
+    import scipy.sparse as sp
+
+    from wbqp_jax.qp import kkt
+
+    monkeypatch.setattr(kkt, "_memory_limit", lambda: (2**30, "the test's 1 GiB"))
+    n = 20_000  # 4 × 8 B × n (n + 1) = 12 GiB at least
+    big = QP(P=sp.identity(n, format="csc"), q=np.zeros(n), A=sp.csr_matrix(np.ones((1, n))), b=np.ones(1))
+    with pytest.raises(ValueError, match=r"n=20000, m_eq=1, m_in=0\) needs at least 12 GiB.*1 GiB of the test's.*sparse solver"):
+        solve_qp(big)
+    with pytest.raises(ValueError, match="needs at least"):  # traced too: shapes are static
+        jax.jit(solve_qp)(QP(q=jnp.zeros(n), lb=jnp.zeros(n)))
+    fits = QP(P=sp.identity(3, format="csc"), q=np.ones(3), lb=np.zeros(3))
+    assert int(solve_qp(fits).status) == Status.SOLVED
+    C = np.random.default_rng(0).standard_normal((12_000, 4))  # tall: memory grows as n (n + m), not (n + m)²
+    tall = QP(P=np.eye(4), q=np.ones(4), C=C, l=-np.ones(12_000), u=np.ones(12_000))
+    assert int(solve_qp(tall).status) == Status.SOLVED
+
+
 def test_float64_numpy_input_without_x64_runs_in_float32_without_a_warning():
     """NumPy / list input is float64; without jax_enable_x64 it runs in float32 as jnp.asarray would.
     jnp.result_type of the float64 dtypes warned ("Explicitly requested dtype float64 ...") on every call."""

@@ -18,6 +18,8 @@ arithmetic. With nonnegative duals z_k of the groups, the contract duals are
 from __future__ import annotations
 
 import dataclasses
+import functools
+import os
 
 import jax
 import jax.numpy as jnp
@@ -126,9 +128,6 @@ def validate(qp: QP) -> tuple[dict, Shape]:
         value = getattr(qp, name)
         if value is None:
             continue
-        if hasattr(value, "toarray") and hasattr(value, "nnz"):
-            # scipy.sparse, as QP test sets and converters ship P, A and C: the solvers are dense
-            value = value.toarray()
         if not hasattr(value, "shape"):
             value = np.asarray(value)
         if value.ndim != _NDIM[name]:
@@ -174,6 +173,11 @@ def validate(qp: QP) -> tuple[dict, Shape]:
     dtype = jnp.result_type(*floats) if floats else jnp.result_type(float)
     if not jnp.issubdtype(dtype, jnp.floating) or jnp.issubdtype(dtype, jnp.complexfloating):
         raise ValueError(f"QP fields must be real floating point, got {dtype}.")
+    m_eq = given["A"].shape[0] if "A" in given else 0
+    m_in = given["C"].shape[0] if "C" in given else 0
+    _check_fits(n, m_eq, m_in, jnp.dtype(dtype).itemsize)
+    # scipy.sparse, as QP test sets and converters ship P, A and C: the solvers are dense
+    given = {k: v.toarray() if _is_sparse(v) else v for k, v in given.items()}
     for name, value in given.items():
         if jnp.issubdtype(value.dtype, jnp.complexfloating):
             raise ValueError(f"QP.{name} is complex; the QP must be real.")
@@ -186,9 +190,45 @@ def validate(qp: QP) -> tuple[dict, Shape]:
                          "factorizations have no half-precision kernels): cast with .astype(jnp.float32).")
 
     _check_values(given)
-    m_eq = given["A"].shape[0] if "A" in given else 0
-    m_in = given["C"].shape[0] if "C" in given else 0
     return given, Shape(n=n, m_eq=m_eq, m_in=m_in, dtype=np.dtype(dtype))
+
+
+def _is_sparse(value) -> bool:
+    return hasattr(value, "toarray") and hasattr(value, "nnz")
+
+
+WORKING_SET = 4.0
+"""A lower bound on one solve's XLA buffers, in multiples of an n × (n + m_eq + m_in) matrix: measured 4.3–7.0
+for both solvers, square and tall problems alike (`jax.jit(solve_qp).lower(qp).compile().memory_analysis()`,
+benchmarks/RESULTS.md)."""
+
+
+@functools.lru_cache(maxsize=None)
+def _memory_limit() -> tuple[int, str] | None:
+    """(bytes, where) of the default device's memory: a GPU's allocator limit, else the host's RAM."""
+    device = jax.devices()[0]
+    stats = device.memory_stats() or {}
+    if stats.get("bytes_limit"):
+        return int(stats["bytes_limit"]), f"{device.device_kind}'s memory"
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES"), "this machine's RAM"
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def _check_fits(n: int, m_eq: int, m_in: int, itemsize: int) -> None:
+    """Refuse a problem whose dense solve cannot fit in memory: otherwise the process would be killed
+    mid-solve (out of memory) rather than told."""
+    limit = _memory_limit()
+    need = WORKING_SET * itemsize * n * (n + m_eq + m_in)
+    if limit is None or need <= limit[0]:
+        return
+    raise ValueError(
+        f"This QP (n={n}, m_eq={m_eq}, m_in={m_in}) needs at least {need / 2**30:.0f} GiB as dense matrices, "
+        f"more than the {limit[0] / 2**30:.0f} GiB of {limit[1]}: the solvers are dense (every iteration "
+        "factors an n-square matrix and multiplies n × (n + m) ones), built for many small QPs. Solve a problem this large with a "
+        "sparse solver (OSQP, Clarabel, PIQP's sparse interface)."
+    )
 
 
 def build(given: dict, shape: Shape) -> Dense:

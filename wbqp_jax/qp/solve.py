@@ -53,8 +53,9 @@ def solve_qp(
     being traced, frees JAX's compiled programs first, with one warning (`compile_cache.relieve_maps`).
 
     Raises:
-      ValueError: shapes are inconsistent, or a concrete (non-traced) input holds NaN, l > u, lb > ub,
-        an asymmetric or an indefinite P.
+      ValueError: shapes are inconsistent; a concrete (non-traced) input holds NaN, l > u, lb > ub,
+        an asymmetric or an indefinite P; or the problem cannot fit in memory as dense matrices (at
+        least 4 n (n + m_eq + m_in) entries against the default device's memory, `kkt.WORKING_SET`).
     """
     solver = InteriorPoint() if solver is None else solver
     diff = Implicit() if diff is None else diff
