@@ -226,8 +226,8 @@ def _check_fits(n: int, m_eq: int, m_in: int, itemsize: int) -> None:
     raise ValueError(
         f"This QP (n={n}, m_eq={m_eq}, m_in={m_in}) needs at least {need / 2**30:.0f} GiB as dense matrices, "
         f"more than the {limit[0] / 2**30:.0f} GiB of {limit[1]}: the solvers are dense (every iteration "
-        "factors an n-square matrix and multiplies n × (n + m) ones), built for many small QPs. Solve a problem this large with a "
-        "sparse solver (OSQP, Clarabel, PIQP's sparse interface)."
+        "factors an n-square matrix and multiplies n × (n + m) ones), built for many small QPs. Solve a "
+        "problem this large with a sparse solver (OSQP, Clarabel, PIQP's sparse interface)."
     )
 
 
