@@ -129,3 +129,20 @@ def test_unhashable_static_arguments_are_detected():
     assert _eager.concrete({"a": np.ones(2), "b": jnp.zeros(1), "c": 1.0})
     assert not _eager.concrete({"a": object()})
     assert not jax.jit(lambda x: jnp.asarray(_eager.concrete(x)))(jnp.ones(2))  # traced
+
+
+def test_committed_and_uncommitted_inputs_share_one_program():
+    """jit compiles separately for committed arrays (a compiled program's outputs) and uncommitted ones
+    (NumPy): a loop feeding a solve's outputs back compiled each program twice (+1.7 s, ~400 maps)."""
+    qp = _qp(9, 2)
+    before = solve_qp(qp)  # NumPy: uncommitted
+    size = solve_mod._program._cache_size()
+    committed = jax.device_put(qp, jax.devices()[0])
+    assert all(v.committed for v in jax.tree_util.tree_leaves(committed))
+    sol = solve_qp(committed)
+    solve_qp(jax.tree_util.tree_map(jnp.asarray, qp))
+    assert solve_mod._program._cache_size() == size
+    np.testing.assert_array_equal(sol.x, before.x)
+    warm = solve_qp(qp, warm_start=before)  # a new program (the warm start's structure), compiled once
+    solve_qp(committed, warm_start=warm)
+    assert solve_mod._program._cache_size() == size + 1

@@ -53,7 +53,8 @@ def test_imitation_config_rejects_bad_values():
 
 
 @pytest.mark.timeout(1800)  # DAgger rounds + a PPO resume, each compiling the MJX env: 920 s on the loaded 2-core VM
-def test_dagger_distils_an_expert_and_the_checkpoint_resumes_in_ppo(tmp_path):
+def test_dagger_distils_an_expert_and_the_checkpoint_resumes_in_ppo(tmp_path, monkeypatch):
+    import train.imitate as imitate_mod
     from envs.factory import compiled
     from train.evaluate import load_policy
     from train.imitate import ImitationConfig, imitate
@@ -67,7 +68,17 @@ def test_dagger_distils_an_expert_and_the_checkpoint_resumes_in_ppo(tmp_path):
 
     ppo = JaxPPOConfig(num_envs=4, rollout_length=8, hidden=(32, 32), learning_rate=3e-3, log_std_init=-2.0)
     cfg = ImitationConfig(rounds=3, epochs=40, batch_size=16, ppo=ppo)
+    programs = []
+    make_dagger = imitate_mod.make_dagger
+
+    def recording(*args):
+        programs.extend(make_dagger(*args))
+        return programs
+
+    monkeypatch.setattr(imitate_mod, "make_dagger", recording)
     params, rows = imitate(env, expert, cfg, jax.random.PRNGKey(0), progress=False)
+    # rollout and fit compile once: round 0's fresh (uncommitted) state once compiled them a second time
+    assert [f._cache_size() for f in programs] == [1, 1]
     assert [r["round"] for r in rows] == [0, 1, 2] and [r["beta"] for r in rows] == [1.0, 0.5, 0.25]
     assert [r["samples"] for r in rows] == [32, 64, 96]
     assert all(np.isfinite(list(r.values())).all() for r in rows)
@@ -90,6 +101,8 @@ def test_dagger_distils_an_expert_and_the_checkpoint_resumes_in_ppo(tmp_path):
     before = jax.device_get(ts.params)
     ts, m = iteration(ts, jnp.asarray(0.0, ts.obs_stats.mean.dtype))
     after = jax.device_get(ts.params)
+    iteration(ts, jnp.asarray(0.0, ts.obs_stats.mean.dtype))
+    assert iteration._cache_size() == 1  # the resumed (loaded) state is placed like a fresh one: no recompile
     for key in ("pi", "log_std"):
         jax.tree.map(np.testing.assert_array_equal, after[key], before[key])
     assert float(np.max(np.abs(after["v"][0]["W"] - before["v"][0]["W"]))) > 0

@@ -148,6 +148,10 @@ def imitate(env: HumanoidEnv, expert: Expert, cfg: ImitationConfig, key: jax.Arr
     if ppo.randomize_start:  # else every round sees one phase of the episode (round 0: no push at all)
         states = random_start(env, states, k_start)
     obs_stats = ObsStats.create(env.obs_size, states.obs.dtype)
+    # Committed from the start: jit compiles separately for uncommitted inputs (these, fresh) and committed
+    # ones (every later round's: outputs of compiled programs), so round 1 compiled rollout and fit again
+    # (124 s of a 451 s run on an H100).
+    params, opt, states, obs_stats = jax.device_put((params, opt, states, obs_stats), jax.devices()[0])
     rows_per_round = ppo.num_envs * ppo.rollout_length
     data, count = None, 0
     rows = []

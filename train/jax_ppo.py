@@ -437,7 +437,10 @@ def resume_state(ts: TrainState, path: str | Path, env_id: str) -> tuple[TrainSt
     if jax.tree.structure(params) != jax.tree.structure(ts.params) or shapes(params) != shapes(ts.params):
         raise ValueError(f"{path}: network shapes {shapes(params)} differ from this run's {shapes(ts.params)} "
                          "(same env, --hidden sizes and observation/action layout needed)")
-    cast = lambda new, old: jax.tree.map(lambda a, b: jnp.asarray(a, b.dtype), new, old)  # noqa: E731
+    # placed as the fresh state's leaves: jit compiles separately for uncommitted arrays, so the first
+    # iteration after a resume would compile again on the second
+    cast = lambda new, old: jax.tree.map(  # noqa: E731
+        lambda a, b: jax.device_put(jnp.asarray(a, b.dtype), b.sharding), new, old)
     opt = adam_init(params) if opt is None else opt
     # a checkpoint without statistics (older runs) keeps this run's fresh ones
     stats = ts.obs_stats if norm is None else cast(ObsStats(**norm), ts.obs_stats)

@@ -37,11 +37,36 @@ def hashable(*static) -> bool:
     return True
 
 
+def _device(leaves):
+    """The device of the first committed array among `leaves`, else JAX's default device."""
+    for v in leaves:
+        if isinstance(v, jax.Array) and getattr(v, "committed", False) and len(v.devices()) == 1:
+            return next(iter(v.devices()))
+    default = jax.config.jax_default_device
+    if default is None:
+        return jax.devices()[0]
+    return jax.devices(default)[0] if isinstance(default, str) else default
+
+
+def commit(tree):
+    """Every array leaf of `tree` committed to one device. `jit` compiles separately for committed
+    arrays (outputs of compiled programs, a previous `Solution`) and uncommitted ones (NumPy, `jnp.asarray`):
+    a loop that fed a solve's outputs back compiled each program twice (+1.7 s and ~400 maps)."""
+    leaves = jax.tree_util.tree_leaves(tree)
+    device = _device(leaves)
+    return jax.tree_util.tree_map(
+        lambda v: jax.device_put(v, device) if isinstance(v, (jax.Array, np.ndarray, np.generic)) else v, tree)
+
+
 def run(program, *args, **kwargs):
-    """Call the jitted `program`; when that compiled a new program, let `compile_cache.relieve_maps` free
-    compiled programs if the process nears its memory-map cap."""
+    """Call the jitted `program` on committed inputs; when that compiled a new program, let
+    `compile_cache.relieve_maps` free compiled programs if the process nears its memory-map cap."""
     size = getattr(program, "_cache_size", lambda: None)  # jaxlib's PjitFunction; absent: never relieve
     compiled = size()
+    # static arguments are hashable (and may be pytrees whose rebuilt copies would key new programs);
+    # array arguments are not
+    args = tuple(a if hashable(a) else commit(a) for a in args)
+    kwargs = {k: v if hashable(v) else commit(v) for k, v in kwargs.items()}
     out = program(*args, **kwargs)
     if size() != compiled:
         compile_cache.relieve_maps()
