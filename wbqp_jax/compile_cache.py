@@ -129,8 +129,9 @@ def relieve_maps(every: float = 0.0) -> bool:
     per problem shape would otherwise abort after ~100 shapes. Clearing mid-trace is safe: the trace in
     progress keeps what it has built and its program compiles and runs; JAX only leaves that one program
     uncached, so the caller's next call traces and compiles it once more. Freed programs recompile on
-    their next call (or load from the persistent cache), which beats the process aborting. `every` throttles the read of /proc/self/maps (milliseconds at tens of thousands of
-    maps) to once per that many seconds. Returns whether it freed anything.
+    their next call (or load from the persistent cache), which beats the process aborting. `every`
+    throttles the read of /proc/self/maps (milliseconds at tens of thousands of maps) to once per that
+    many seconds. Returns whether it freed anything.
     """
     import jax
 
